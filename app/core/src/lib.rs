@@ -1,0 +1,16 @@
+//! SRT Console core: the exact math of the Surgical Robot Transformer method and the contracts
+//! the rest of the console implements.
+//!
+//! - [`frames`]: poses named by frames, arm and bimanual targets;
+//! - [`rotation6d`]: the 6D rotation encoding and Gram–Schmidt decoding;
+//! - [`representation`]: camera-centric, tool-centric and hybrid-relative actions;
+//! - [`normalization`]: action statistics over encoded chunks;
+//! - [`time`]: timestamps and the injected clock.
+//!
+//! This crate depends on no GUI, ONNX or ROS crate; a test in `tests/` enforces that.
+
+pub mod frames;
+pub mod normalization;
+pub mod representation;
+pub mod rotation6d;
+pub mod time;
