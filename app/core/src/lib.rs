@@ -9,6 +9,7 @@
 //!
 //! This crate depends on no GUI, ONNX or ROS crate; a test in `tests/` enforces that.
 
+pub mod execution;
 pub mod frames;
 pub mod normalization;
 pub mod representation;

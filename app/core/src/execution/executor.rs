@@ -1,0 +1,518 @@
+use std::collections::VecDeque;
+use std::sync::Arc;
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use super::ensemble::{ArmAverager, DEFAULT_ENSEMBLE_K, ensemble_weight};
+use crate::frames::{ArmId, Bimanual, BimanualTarget};
+use crate::time::Timestamp;
+
+/// How overlapping chunks become one target stream.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "mode", rename_all = "snake_case")]
+pub enum ExecutionMode {
+    /// Query every policy step and average all predictions for each step (ACT).
+    TemporalEnsembling {
+        /// Weight decay `k` in `exp(−k·i)`, `i = 0` the oldest prediction.
+        k: f64,
+    },
+    /// Execute the first `execute_steps` targets of a chunk, then switch to the next chunk.
+    RecedingHorizon {
+        /// Targets executed from each chunk before the next one takes over.
+        execute_steps: usize,
+    },
+}
+
+impl Default for ExecutionMode {
+    fn default() -> Self {
+        ExecutionMode::TemporalEnsembling {
+            k: DEFAULT_ENSEMBLE_K,
+        }
+    }
+}
+
+/// A chunk decoded to absolute targets, with the times it was made under.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TimedChunk {
+    /// Absolute targets; element `j` is meant for `observed_at + j · step_s`.
+    pub targets: Arc<[BimanualTarget]>,
+    /// Capture time of the frames the policy saw (the chunk's time origin).
+    pub observed_at: Timestamp,
+    /// When the anchor pose used to decode the chunk was measured.
+    pub anchor_measured_at: Timestamp,
+    /// When inference finished.
+    pub inferred_at: Timestamp,
+    /// Policy step period, seconds.
+    pub step_s: f64,
+    /// Monotonic query number, for logs and overlays.
+    pub sequence: u64,
+}
+
+/// Why a chunk was not accepted.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum ExecutionError {
+    /// A chunk with no targets.
+    #[error("chunk {sequence} has no targets")]
+    EmptyChunk {
+        /// The chunk's sequence number.
+        sequence: u64,
+    },
+    /// A step period that is not a positive finite number.
+    #[error("chunk {sequence} has step period {step_s} s; it must be positive and finite")]
+    BadStep {
+        /// The chunk's sequence number.
+        sequence: u64,
+        /// The offending period.
+        step_s: f64,
+    },
+    /// A chunk whose step period differs from the chunks already queued.
+    #[error(
+        "chunk {sequence} has step period {step_s} s but the queued chunks use {expected_s} s"
+    )]
+    StepMismatch {
+        /// The chunk's sequence number.
+        sequence: u64,
+        /// Its period.
+        step_s: f64,
+        /// The queued chunks' period.
+        expected_s: f64,
+    },
+    /// A chunk observed before the newest queued chunk.
+    #[error("chunk {sequence} was observed before the newest queued chunk; chunks must arrive in observation order")]
+    OutOfOrder {
+        /// The chunk's sequence number.
+        sequence: u64,
+    },
+    /// A bad mode parameter.
+    #[error("invalid execution mode: {0}")]
+    BadMode(&'static str),
+}
+
+/// One servo tick's target and where it came from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ExecutedTarget {
+    /// The target to send (ensembled and/or interpolated).
+    pub target: BimanualTarget,
+    /// Observation time of the newest chunk that contributed.
+    pub newest_observed_at: Timestamp,
+    /// Observation time of the oldest chunk that contributed.
+    pub oldest_observed_at: Timestamp,
+    /// Anchor measurement time of the newest contributing chunk.
+    pub newest_anchor_measured_at: Timestamp,
+    /// Inference finish time of the newest contributing chunk.
+    pub newest_inferred_at: Timestamp,
+    /// Sequence number of the newest contributing chunk.
+    pub newest_sequence: u64,
+    /// How many chunks contributed.
+    pub contributing_chunks: usize,
+}
+
+/// Chunks older than this many chunk lengths are dropped even if a clock jump kept them.
+const MAX_QUEUED_CHUNKS: usize = 256;
+
+/// Turns decoded chunks into a target for any servo time.
+#[derive(Debug, Clone)]
+pub struct ChunkExecutor {
+    mode: ExecutionMode,
+    /// Oldest first. Ensembling keeps every chunk that still covers the present; receding
+    /// horizon keeps the executing chunk at the front and at most one pending behind it.
+    chunks: VecDeque<TimedChunk>,
+    /// Origin of the ensembling grid: the first chunk's observation time since the last reset.
+    /// Fixed until the next reset so step indices never shift under a running ensemble.
+    epoch: Option<Timestamp>,
+}
+
+#[derive(Clone, Copy)]
+struct Provenance {
+    newest: usize,
+    oldest: usize,
+    count: usize,
+}
+
+impl ChunkExecutor {
+    /// An executor in `mode`.
+    pub fn new(mode: ExecutionMode) -> Result<Self, ExecutionError> {
+        match mode {
+            ExecutionMode::TemporalEnsembling { k } if !(k.is_finite() && k >= 0.0) => {
+                return Err(ExecutionError::BadMode("ensembling k must be finite and >= 0"));
+            }
+            ExecutionMode::RecedingHorizon { execute_steps: 0 } => {
+                return Err(ExecutionError::BadMode("receding horizon must execute at least 1 step"));
+            }
+            _ => {}
+        }
+        Ok(Self {
+            mode,
+            chunks: VecDeque::new(),
+            epoch: None,
+        })
+    }
+
+    /// The mode in use.
+    pub fn mode(&self) -> ExecutionMode {
+        self.mode
+    }
+
+    /// Discards every chunk, so the next target can only come from a chunk pushed after
+    /// this call. Called on resume, so the robot never jumps to where it would have been.
+    pub fn reset(&mut self) {
+        self.chunks.clear();
+        self.epoch = None;
+    }
+
+    /// Number of chunks held.
+    pub fn queued_chunks(&self) -> usize {
+        self.chunks.len()
+    }
+
+    /// The chunks held, oldest first (for overlays).
+    pub fn chunks(&self) -> impl Iterator<Item = &TimedChunk> {
+        self.chunks.iter()
+    }
+
+    /// Accepts a newly decoded chunk.
+    pub fn push(&mut self, chunk: TimedChunk) -> Result<(), ExecutionError> {
+        if chunk.targets.is_empty() {
+            return Err(ExecutionError::EmptyChunk {
+                sequence: chunk.sequence,
+            });
+        }
+        if !(chunk.step_s.is_finite() && chunk.step_s > 0.0) {
+            return Err(ExecutionError::BadStep {
+                sequence: chunk.sequence,
+                step_s: chunk.step_s,
+            });
+        }
+        if let Some(newest) = self.chunks.back() {
+            if (newest.step_s - chunk.step_s).abs() > 1e-12 {
+                return Err(ExecutionError::StepMismatch {
+                    sequence: chunk.sequence,
+                    step_s: chunk.step_s,
+                    expected_s: newest.step_s,
+                });
+            }
+            if chunk.observed_at < newest.observed_at {
+                return Err(ExecutionError::OutOfOrder {
+                    sequence: chunk.sequence,
+                });
+            }
+        }
+        if let ExecutionMode::RecedingHorizon { .. } = self.mode {
+            // Only the executing chunk and the newest pending one matter.
+            while self.chunks.len() >= 2 {
+                self.chunks.pop_back();
+            }
+        }
+        self.epoch.get_or_insert(chunk.observed_at);
+        self.chunks.push_back(chunk);
+        while self.chunks.len() > MAX_QUEUED_CHUNKS {
+            self.chunks.pop_front();
+        }
+        Ok(())
+    }
+
+    /// Whether the policy should be queried now: ensembling wants a chunk per policy step,
+    /// receding horizon wants the next chunk one step before the current one is used up.
+    pub fn wants_query(&self, now: Timestamp) -> bool {
+        let Some(newest) = self.chunks.back() else {
+            return true;
+        };
+        let steps_since_newest = now.seconds_since(newest.observed_at) / newest.step_s;
+        match self.mode {
+            ExecutionMode::TemporalEnsembling { .. } => steps_since_newest >= 1.0 - 1e-9,
+            ExecutionMode::RecedingHorizon { execute_steps } => {
+                self.chunks.len() < 2 && steps_since_newest + 1.0 >= execute_steps as f64 - 1e-9
+            }
+        }
+    }
+
+    /// The target for servo time `now`, or `None` if no chunk covers it. Drops chunks that
+    /// can no longer contribute.
+    pub fn target_at(&mut self, now: Timestamp) -> Option<ExecutedTarget> {
+        match self.mode {
+            ExecutionMode::TemporalEnsembling { k } => self.ensembled_at(now, k),
+            ExecutionMode::RecedingHorizon { execute_steps } => self.receding_at(now, execute_steps),
+        }
+    }
+
+    fn executed(&self, target: BimanualTarget, p: Provenance) -> ExecutedTarget {
+        let newest = &self.chunks[p.newest];
+        ExecutedTarget {
+            target,
+            newest_observed_at: newest.observed_at,
+            oldest_observed_at: self.chunks[p.oldest].observed_at,
+            newest_anchor_measured_at: newest.anchor_measured_at,
+            newest_inferred_at: newest.inferred_at,
+            newest_sequence: newest.sequence,
+            contributing_chunks: p.count,
+        }
+    }
+
+    fn receding_at(&mut self, now: Timestamp, execute_steps: usize) -> Option<ExecutedTarget> {
+        // Hand over to the pending chunk once the executing one has run its n steps.
+        if self.chunks.len() >= 2 {
+            let current = &self.chunks[0];
+            let executed_steps = now.seconds_since(current.observed_at) / current.step_s;
+            if executed_steps >= execute_steps as f64 - 1e-9 {
+                self.chunks.pop_front();
+            }
+        }
+        let chunk = self.chunks.front()?;
+        let u = now.seconds_since(chunk.observed_at) / chunk.step_s;
+        let target = sample_chunk(&chunk.targets, u)?;
+        Some(self.executed(
+            target,
+            Provenance {
+                newest: 0,
+                oldest: 0,
+                count: 1,
+            },
+        ))
+    }
+
+    fn ensembled_at(&mut self, now: Timestamp, k: f64) -> Option<ExecutedTarget> {
+        let epoch = self.epoch?;
+        let step_s = self.chunks.front()?.step_s;
+        let u = now.seconds_since(epoch) / step_s;
+        if u < -1e-9 {
+            return None;
+        }
+        let u = u.max(0.0);
+        let s0 = u.floor() as i64;
+        let alpha = u - s0 as f64;
+        // A chunk whose last step is before s0 can never contribute again.
+        while let Some(front) = self.chunks.front() {
+            let start = self.grid_step(front, epoch, step_s);
+            if start + front.targets.len() as i64 - 1 < s0 && self.chunks.len() > 1 {
+                self.chunks.pop_front();
+            } else {
+                break;
+            }
+        }
+        let (first, first_prov) = self.ensemble_step(s0, epoch, step_s, k)?;
+        let target = match self.ensemble_step(s0 + 1, epoch, step_s, k) {
+            Some((second, _)) if alpha > 0.0 => first.interpolate(&second, alpha),
+            _ => first,
+        };
+        Some(self.executed(target, first_prov))
+    }
+
+    fn grid_step(&self, chunk: &TimedChunk, epoch: Timestamp, step_s: f64) -> i64 {
+        (chunk.observed_at.seconds_since(epoch) / step_s).round() as i64
+    }
+
+    /// Ensembles every chunk's prediction for grid step `s` (oldest chunk first).
+    fn ensemble_step(
+        &self,
+        s: i64,
+        epoch: Timestamp,
+        step_s: f64,
+        k: f64,
+    ) -> Option<(BimanualTarget, Provenance)> {
+        let mut averagers = Bimanual::<ArmAverager>::default();
+        let mut prov: Option<Provenance> = None;
+        let mut i = 0usize;
+        for (index, chunk) in self.chunks.iter().enumerate() {
+            let j = s - self.grid_step(chunk, epoch, step_s);
+            if j < 0 || j >= chunk.targets.len() as i64 {
+                continue;
+            }
+            let prediction = &chunk.targets[j as usize];
+            let w = ensemble_weight(i, k);
+            i += 1;
+            for arm in ArmId::ALL {
+                averagers.get_mut(arm).add(prediction.get(arm), w);
+            }
+            prov = Some(match prov {
+                None => Provenance {
+                    newest: index,
+                    oldest: index,
+                    count: 1,
+                },
+                Some(p) => Provenance {
+                    newest: index,
+                    oldest: p.oldest,
+                    count: p.count + 1,
+                },
+            });
+        }
+        let prov = prov?;
+        let target = Bimanual::new(averagers.psm1.average()?, averagers.psm2.average()?);
+        Some((target, prov))
+    }
+}
+
+/// The chunk's target at fractional step `u`, interpolated between neighbouring steps; `None`
+/// before the chunk starts or after its last step.
+fn sample_chunk(targets: &[BimanualTarget], u: f64) -> Option<BimanualTarget> {
+    if !(u >= -1e-9) {
+        return None;
+    }
+    let u = u.max(0.0);
+    let s0 = u.floor() as usize;
+    let last = targets.len().checked_sub(1)?;
+    if s0 > last {
+        return None;
+    }
+    if s0 == last {
+        return Some(targets[last]);
+    }
+    Some(targets[s0].interpolate(&targets[s0 + 1], u - s0 as f64))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frames::{ArmTarget, pose_from_parts, rotation_distance_rad};
+    use nalgebra::{UnitQuaternion, Vector3};
+
+    fn arm(x: f64, angle: f64, jaw: f64) -> ArmTarget {
+        ArmTarget::new(
+            pose_from_parts(
+                Vector3::new(x, 0.0, 0.1),
+                UnitQuaternion::from_axis_angle(&Vector3::y_axis(), angle),
+            ),
+            jaw,
+        )
+    }
+
+    fn both(x: f64) -> BimanualTarget {
+        Bimanual::new(arm(x, x, x), arm(-x, -x, -x))
+    }
+
+    fn chunk(seq: u64, observed_s: f64, step_s: f64, xs: &[f64]) -> TimedChunk {
+        let t = Timestamp::from_secs_f64(observed_s);
+        TimedChunk {
+            targets: xs.iter().map(|&x| both(x)).collect(),
+            observed_at: t,
+            anchor_measured_at: t,
+            inferred_at: t.add_secs_f64(0.01),
+            step_s,
+            sequence: seq,
+        }
+    }
+
+    fn x_of(t: &ExecutedTarget) -> f64 {
+        t.target.psm1.camera_from_tool.translation.x
+    }
+
+    fn at(s: f64) -> Timestamp {
+        Timestamp::from_secs_f64(s)
+    }
+
+    #[test]
+    fn interpolates_between_policy_steps_at_servo_rate() {
+        let mut ex = ChunkExecutor::new(ExecutionMode::TemporalEnsembling { k: 0.01 }).unwrap();
+        ex.push(chunk(0, 1.0, 0.1, &[0.0, 0.01, 0.03])).unwrap();
+        // Servo ticks at 100 Hz between the 10 Hz steps.
+        let t = ex.target_at(at(1.025)).unwrap();
+        assert!((x_of(&t) - 0.0025).abs() < 1e-12);
+        let t = ex.target_at(at(1.15)).unwrap();
+        assert!((x_of(&t) - 0.02).abs() < 1e-12);
+        // Rotation is slerped: angle (about y) of 0.01 → 0.03 at half way is 0.02.
+        let expected = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.02);
+        assert!(t.target.psm1.camera_from_tool.rotation.angle_to(&expected) < 1e-12);
+        assert!((t.target.psm2.jaw_rad + 0.02).abs() < 1e-12);
+        // Past the last step nothing is invented.
+        assert!(ex.target_at(at(1.2)).is_some());
+        assert!(ex.target_at(at(1.31)).is_none());
+    }
+
+    #[test]
+    fn ensembling_averages_overlapping_chunks_oldest_weighted_first() {
+        let k = 0.5;
+        let mut ex = ChunkExecutor::new(ExecutionMode::TemporalEnsembling { k }).unwrap();
+        ex.push(chunk(0, 0.0, 0.1, &[0.0, 0.10, 0.20, 0.30])).unwrap();
+        ex.push(chunk(1, 0.1, 0.1, &[0.12, 0.22, 0.32, 0.42])).unwrap();
+        ex.push(chunk(2, 0.2, 0.1, &[0.26, 0.36, 0.46, 0.56])).unwrap();
+        // At step 2 (t = 0.2): predictions 0.20 (oldest), 0.22, 0.26.
+        let t = ex.target_at(at(0.2)).unwrap();
+        let w = [1.0, (-k).exp(), (-2.0 * k).exp()];
+        let expected = (0.20 * w[0] + 0.22 * w[1] + 0.26 * w[2]) / (w[0] + w[1] + w[2]);
+        assert!((x_of(&t) - expected).abs() < 1e-12, "{} vs {expected}", x_of(&t));
+        assert_eq!(t.contributing_chunks, 3);
+        assert_eq!(t.newest_sequence, 2);
+        assert_eq!(t.oldest_observed_at, at(0.0));
+        // At step 4 only the two newer chunks still predict.
+        let t = ex.target_at(at(0.4)).unwrap();
+        let expected = (0.42 + 0.46 * (-k).exp()) / (1.0 + (-k).exp());
+        assert!((x_of(&t) - expected).abs() < 1e-12);
+        assert_eq!(t.contributing_chunks, 2);
+        assert_eq!(ex.queued_chunks(), 2, "the chunk that ended is dropped");
+    }
+
+    #[test]
+    fn receding_horizon_executes_n_then_switches() {
+        let mut ex = ChunkExecutor::new(ExecutionMode::RecedingHorizon { execute_steps: 2 }).unwrap();
+        assert!(ex.wants_query(at(0.0)));
+        ex.push(chunk(0, 0.0, 0.1, &[0.0, 0.1, 0.2, 0.3])).unwrap();
+        assert!(!ex.wants_query(at(0.05)));
+        assert!(ex.wants_query(at(0.1)), "one step before the horizon runs out");
+        ex.push(chunk(1, 0.1, 0.1, &[0.5, 0.6, 0.7, 0.8])).unwrap();
+        assert!(!ex.wants_query(at(0.12)), "a pending chunk is waiting");
+        // Still on chunk 0 until 2 steps have been executed.
+        let t = ex.target_at(at(0.15)).unwrap();
+        assert!((x_of(&t) - 0.15).abs() < 1e-12);
+        assert_eq!(t.newest_sequence, 0);
+        // At t = 0.2 chunk 1 takes over, at its own step (0.2 - 0.1) / 0.1 = 1.
+        let t = ex.target_at(at(0.2)).unwrap();
+        assert_eq!(t.newest_sequence, 1);
+        assert!((x_of(&t) - 0.6).abs() < 1e-12);
+        assert_eq!(ex.queued_chunks(), 1);
+    }
+
+    #[test]
+    fn reset_discards_stale_targets() {
+        let mut ex = ChunkExecutor::new(ExecutionMode::default()).unwrap();
+        ex.push(chunk(0, 0.0, 0.1, &[0.0; 10])).unwrap();
+        assert!(ex.target_at(at(0.3)).is_some());
+        ex.reset();
+        assert!(ex.target_at(at(0.3)).is_none());
+        assert!(ex.wants_query(at(0.3)));
+    }
+
+    #[test]
+    fn bad_chunks_and_modes_are_rejected() {
+        let mut ex = ChunkExecutor::new(ExecutionMode::default()).unwrap();
+        assert!(matches!(ex.push(chunk(0, 0.0, 0.1, &[])), Err(ExecutionError::EmptyChunk { sequence: 0 })));
+        assert!(matches!(ex.push(chunk(1, 0.0, 0.0, &[0.0])), Err(ExecutionError::BadStep { .. })));
+        assert!(matches!(ex.push(chunk(1, 0.0, f64::NAN, &[0.0])), Err(ExecutionError::BadStep { .. })));
+        ex.push(chunk(2, 1.0, 0.1, &[0.0])).unwrap();
+        assert!(matches!(ex.push(chunk(3, 1.1, 0.05, &[0.0])), Err(ExecutionError::StepMismatch { .. })));
+        let err = ex.push(chunk(4, 0.5, 0.1, &[0.0])).unwrap_err();
+        assert!(err.to_string().contains("chunk 4"), "{err}");
+        assert!(ChunkExecutor::new(ExecutionMode::RecedingHorizon { execute_steps: 0 }).is_err());
+        assert!(ChunkExecutor::new(ExecutionMode::TemporalEnsembling { k: -1.0 }).is_err());
+        assert!(ChunkExecutor::new(ExecutionMode::TemporalEnsembling { k: f64::NAN }).is_err());
+    }
+
+    #[test]
+    fn jittered_observation_times_snap_to_the_policy_grid() {
+        let mut ex = ChunkExecutor::new(ExecutionMode::TemporalEnsembling { k: 0.0 }).unwrap();
+        ex.push(chunk(0, 0.0, 0.1, &[0.0, 0.1, 0.2])).unwrap();
+        // Captured 3 ms late: still step 1.
+        ex.push(chunk(1, 0.103, 0.1, &[0.2, 0.3, 0.4])).unwrap();
+        let t = ex.target_at(at(0.1)).unwrap();
+        assert!((x_of(&t) - 0.15).abs() < 1e-12);
+        assert_eq!(t.contributing_chunks, 2);
+    }
+
+    #[test]
+    fn identical_overlapping_chunks_reproduce_the_trajectory() {
+        // A policy that always predicts the same absolute trajectory must be executed exactly.
+        let traj: Vec<f64> = (0..120).map(|i| 0.001 * i as f64).collect();
+        let mut ex = ChunkExecutor::new(ExecutionMode::TemporalEnsembling { k: 0.01 }).unwrap();
+        for q in 0..20usize {
+            ex.push(chunk(q as u64, q as f64 * 0.1, 0.1, &traj[q..q + 100])).unwrap();
+            for tick in 0..10 {
+                let now = q as f64 * 0.1 + tick as f64 * 0.01;
+                let t = ex.target_at(at(now)).unwrap();
+                let expected = 0.001 * now / 0.1;
+                assert!((x_of(&t) - expected).abs() < 1e-12);
+                let r = both(expected);
+                assert!(rotation_distance_rad(&t.target.psm1.camera_from_tool, &r.psm1.camera_from_tool) < 1e-9);
+            }
+        }
+    }
+}
