@@ -145,7 +145,11 @@ impl ArmTarget {
     /// `self`, `alpha = 1` gives `other`.
     pub fn interpolate(&self, other: &ArmTarget, alpha: f64) -> ArmTarget {
         ArmTarget {
-            camera_from_tool: interpolate_pose(&self.camera_from_tool, &other.camera_from_tool, alpha),
+            camera_from_tool: interpolate_pose(
+                &self.camera_from_tool,
+                &other.camera_from_tool,
+                alpha,
+            ),
             jaw_rad: self.jaw_rad + (other.jaw_rad - self.jaw_rad) * alpha,
         }
     }
@@ -218,7 +222,10 @@ mod tests {
             1.0,
         );
         let mid = a.interpolate(&b, 0.25);
-        assert!((mid.camera_from_tool.translation.vector - Vector3::new(0.005, -0.01, 0.025)).norm() < 1e-12);
+        assert!(
+            (mid.camera_from_tool.translation.vector - Vector3::new(0.005, -0.01, 0.025)).norm()
+                < 1e-12
+        );
         assert!((mid.camera_from_tool.rotation.angle() - FRAC_PI_2 * 0.25).abs() < 1e-12);
         assert!((mid.jaw_rad - 0.25).abs() < 1e-12);
         assert_eq!(a.interpolate(&b, 0.0), a);

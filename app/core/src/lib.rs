@@ -5,13 +5,19 @@
 //! - [`rotation6d`]: the 6D rotation encoding and Gram–Schmidt decoding;
 //! - [`representation`]: camera-centric, tool-centric and hybrid-relative actions;
 //! - [`normalization`]: action statistics over encoded chunks;
+//! - [`execution`]: temporal ensembling, receding horizon, servo-rate interpolation;
+//! - [`safety`]: the safety gate the control loop drives every tick;
+//! - [`backend`] and [`camera`]: the traits robots and cameras implement;
 //! - [`time`]: timestamps and the injected clock.
 //!
 //! This crate depends on no GUI, ONNX or ROS crate; a test in `tests/` enforces that.
 
+pub mod backend;
+pub mod camera;
 pub mod execution;
 pub mod frames;
 pub mod normalization;
 pub mod representation;
 pub mod rotation6d;
+pub mod safety;
 pub mod time;

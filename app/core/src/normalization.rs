@@ -111,7 +111,11 @@ impl ActionStats {
         let mut std = [1.0; ACTION_DIM];
         for i in 0..ACTION_DIM {
             let raw = (m2[i] / count as f64).sqrt();
-            std[i] = if normalized[i] { raw.max(std_floor) } else { raw };
+            std[i] = if normalized[i] {
+                raw.max(std_floor)
+            } else {
+                raw
+            };
         }
         Ok(Self {
             mean,
@@ -212,7 +216,11 @@ mod tests {
         a[7] = f64::NAN;
         assert!(matches!(
             ActionStats::compute([&[0.0; ACTION_DIM], &a], 0.01),
-            Err(StatsError::NonFiniteInput { action: 1, index: 7, .. })
+            Err(StatsError::NonFiniteInput {
+                action: 1,
+                index: 7,
+                ..
+            })
         ));
         assert!(matches!(
             ActionStats::compute([&[0.0; ACTION_DIM]], 0.0),
@@ -221,7 +229,10 @@ mod tests {
         let mut s = ActionStats::identity();
         s.normalized[4] = true;
         s.std[4] = 0.0;
-        assert!(matches!(s.validate(), Err(StatsError::NonPositiveStd { index: 4, .. })));
+        assert!(matches!(
+            s.validate(),
+            Err(StatsError::NonPositiveStd { index: 4, .. })
+        ));
         let mut s = ActionStats::identity();
         s.mean[19] = f64::INFINITY;
         let err = s.validate().unwrap_err();

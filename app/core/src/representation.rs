@@ -18,7 +18,9 @@ use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::frames::{ArmId, ArmTarget, Bimanual, BimanualTarget, Pose, pose_from_parts, pose_is_finite};
+use crate::frames::{
+    ArmId, ArmTarget, Bimanual, BimanualTarget, Pose, pose_from_parts, pose_is_finite,
+};
 use crate::rotation6d::{self, Rotation6dError};
 
 /// Numbers per arm in an action vector.
@@ -261,7 +263,11 @@ pub fn encode_chunk_into(
     out: &mut Vec<ActionVector>,
 ) {
     out.clear();
-    out.extend(chunk.iter().map(|t| encode_action(representation, anchor, t)));
+    out.extend(
+        chunk
+            .iter()
+            .map(|t| encode_action(representation, anchor, t)),
+    );
 }
 
 /// Encodes a chunk of absolute targets against one anchor.
@@ -352,7 +358,11 @@ mod tests {
         (arb_pose(0.2), arb_pose(0.2)).prop_map(|(a, b)| Bimanual::new(a, b))
     }
 
-    fn assert_targets_close(a: &BimanualTarget, b: &BimanualTarget, tol: f64) -> Result<(), TestCaseError> {
+    fn assert_targets_close(
+        a: &BimanualTarget,
+        b: &BimanualTarget,
+        tol: f64,
+    ) -> Result<(), TestCaseError> {
         for arm in ArmId::ALL {
             let (x, y) = (a.get(arm), b.get(arm));
             prop_assert!(translation_distance_m(&x.camera_from_tool, &y.camera_from_tool) < tol);
@@ -362,7 +372,11 @@ mod tests {
         Ok(())
     }
 
-    fn assert_vectors_close(a: &ActionVector, b: &ActionVector, tol: f64) -> Result<(), TestCaseError> {
+    fn assert_vectors_close(
+        a: &ActionVector,
+        b: &ActionVector,
+        tol: f64,
+    ) -> Result<(), TestCaseError> {
         for (i, (x, y)) in a.iter().zip(b).enumerate() {
             prop_assert!((x - y).abs() < tol, "entry {i}: {x} vs {y}");
         }
@@ -447,12 +461,24 @@ mod tests {
     #[test]
     fn identity_anchor_makes_all_three_agree() {
         let target = Bimanual::new(
-            ArmTarget::new(pose_from_parts(Vector3::new(0.01, 0.02, 0.1), UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3)), 0.4),
-            ArmTarget::new(pose_from_parts(Vector3::new(-0.01, 0.0, 0.12), UnitQuaternion::identity()), -0.2),
+            ArmTarget::new(
+                pose_from_parts(
+                    Vector3::new(0.01, 0.02, 0.1),
+                    UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3),
+                ),
+                0.4,
+            ),
+            ArmTarget::new(
+                pose_from_parts(Vector3::new(-0.01, 0.0, 0.12), UnitQuaternion::identity()),
+                -0.2,
+            ),
         );
         let anchor = Bimanual::new(Pose::identity(), Pose::identity());
         let cc = encode_action(ActionRepresentation::CameraCentric, &anchor, &target);
-        for rep in [ActionRepresentation::ToolCentric, ActionRepresentation::HybridRelative] {
+        for rep in [
+            ActionRepresentation::ToolCentric,
+            ActionRepresentation::HybridRelative,
+        ] {
             let v = encode_action(rep, &anchor, &target);
             for (a, b) in v.iter().zip(&cc) {
                 assert!((a - b).abs() < 1e-15);
@@ -466,27 +492,44 @@ mod tests {
     #[test]
     fn bad_numbers_are_located_errors() {
         let anchor = Bimanual::new(Pose::identity(), Pose::identity());
-        let good = encode_action(ActionRepresentation::ToolCentric, &anchor, &Bimanual::new(ArmTarget::new(Pose::identity(), 0.0), ArmTarget::new(Pose::identity(), 0.0)));
+        let good = encode_action(
+            ActionRepresentation::ToolCentric,
+            &anchor,
+            &Bimanual::new(
+                ArmTarget::new(Pose::identity(), 0.0),
+                ArmTarget::new(Pose::identity(), 0.0),
+            ),
+        );
         let mut chunk = vec![good; 5];
         chunk[3][ARM_DIM + 1] = f64::NAN;
         let err = decode_chunk(ActionRepresentation::ToolCentric, &anchor, &chunk).unwrap_err();
         assert_eq!((err.step, err.arm), (3, ArmId::Psm2));
-        assert!(matches!(err.kind, ActionErrorKind::NonFinite { index: 1, .. }));
+        assert!(matches!(
+            err.kind,
+            ActionErrorKind::NonFinite { index: 1, .. }
+        ));
         assert!(err.to_string().contains("step 3, arm PSM2"), "{err}");
 
         let mut chunk = vec![good; 2];
         chunk[1][5] = f64::INFINITY;
         let err = decode_chunk(ActionRepresentation::HybridRelative, &anchor, &chunk).unwrap_err();
-        assert!(matches!(err.kind, ActionErrorKind::NonFinite { index: 5, .. }), "{err:?}");
+        assert!(
+            matches!(err.kind, ActionErrorKind::NonFinite { index: 5, .. }),
+            "{err:?}"
+        );
 
         let mut chunk = vec![good; 1];
         chunk[0][3..9].copy_from_slice(&[0.0; 6]);
         let err = decode_chunk(ActionRepresentation::CameraCentric, &anchor, &chunk).unwrap_err();
-        assert!(matches!(err.kind, ActionErrorKind::Rotation(Rotation6dError::DegenerateFirstColumn { .. })));
+        assert!(matches!(
+            err.kind,
+            ActionErrorKind::Rotation(Rotation6dError::DegenerateFirstColumn { .. })
+        ));
 
         let mut bad_anchor = anchor;
         bad_anchor.psm1.translation.vector.x = f64::NAN;
-        let err = decode_chunk(ActionRepresentation::ToolCentric, &bad_anchor, &[good]).unwrap_err();
+        let err =
+            decode_chunk(ActionRepresentation::ToolCentric, &bad_anchor, &[good]).unwrap_err();
         assert_eq!(err.kind, ActionErrorKind::NonFiniteAnchor);
     }
 

@@ -96,7 +96,11 @@ mod tests {
     fn hand_computed_three_predictions() {
         // k = 0.5: weights 1, e^-0.5, e^-1 (oldest first).
         let k = 0.5;
-        let preds = [target(0.0, 0.0, 0.0), target(0.03, 0.2, 0.3), target(0.06, 0.4, 0.9)];
+        let preds = [
+            target(0.0, 0.0, 0.0),
+            target(0.03, 0.2, 0.3),
+            target(0.06, 0.4, 0.9),
+        ];
         let w = [1.0, (-0.5f64).exp(), (-1.0f64).exp()];
         let wsum: f64 = w.iter().sum();
         let avg = ensemble_arm(&preds, k).unwrap();
@@ -104,13 +108,26 @@ mod tests {
         let expected_jaw = (0.0 * w[0] + 0.3 * w[1] + 0.9 * w[2]) / wsum;
         // Rotations about one axis: the normalised weighted quaternion sum has the angle
         // 2·atan2(Σ w sin(θ/2), Σ w cos(θ/2)).
-        let s: f64 = w.iter().zip([0.0f64, 0.2, 0.4]).map(|(w, a)| w * (a / 2.0).sin()).sum();
-        let c: f64 = w.iter().zip([0.0f64, 0.2, 0.4]).map(|(w, a)| w * (a / 2.0).cos()).sum();
+        let s: f64 = w
+            .iter()
+            .zip([0.0f64, 0.2, 0.4])
+            .map(|(w, a)| w * (a / 2.0).sin())
+            .sum();
+        let c: f64 = w
+            .iter()
+            .zip([0.0f64, 0.2, 0.4])
+            .map(|(w, a)| w * (a / 2.0).cos())
+            .sum();
         let expected_angle = 2.0 * s.atan2(c);
         assert!((avg.camera_from_tool.translation.x - expected_x).abs() < 1e-15);
         assert!((avg.jaw_rad - expected_jaw).abs() < 1e-15);
         let got = avg.camera_from_tool.rotation;
-        assert!((got.angle() - expected_angle).abs() < 1e-12, "{} vs {}", got.angle(), expected_angle);
+        assert!(
+            (got.angle() - expected_angle).abs() < 1e-12,
+            "{} vs {}",
+            got.angle(),
+            expected_angle
+        );
         assert!((got.axis().unwrap().z - 1.0).abs() < 1e-12);
         // Numerically: (0.03·0.606531 + 0.06·0.367879) / 1.974410 = 0.0203953
         assert!((expected_x - 0.020_395_3).abs() < 1e-7, "{expected_x}");
@@ -120,7 +137,10 @@ mod tests {
     fn older_predictions_weigh_more() {
         let avg = ensemble_arm(&[target(0.0, 0.0, 0.0), target(1.0, 0.0, 0.0)], 1.0).unwrap();
         assert!(avg.camera_from_tool.translation.x < 0.5);
-        assert!((avg.camera_from_tool.translation.x - (-1.0f64).exp() / (1.0 + (-1.0f64).exp())).abs() < 1e-15);
+        assert!(
+            (avg.camera_from_tool.translation.x - (-1.0f64).exp() / (1.0 + (-1.0f64).exp())).abs()
+                < 1e-15
+        );
     }
 
     #[test]
@@ -130,10 +150,16 @@ mod tests {
 
     #[test]
     fn antipodal_quaternions_of_one_rotation_average_to_it() {
-        let q = UnitQuaternion::from_axis_angle(&Unit::new_normalize(Vector3::new(1.0, 2.0, -0.5)), 2.5);
+        let q = UnitQuaternion::from_axis_angle(
+            &Unit::new_normalize(Vector3::new(1.0, 2.0, -0.5)),
+            2.5,
+        );
         let plus = ArmTarget::new(pose_from_parts(Vector3::zeros(), q), 0.0);
         let minus = ArmTarget::new(
-            pose_from_parts(Vector3::zeros(), UnitQuaternion::new_unchecked(-q.into_inner())),
+            pose_from_parts(
+                Vector3::zeros(),
+                UnitQuaternion::new_unchecked(-q.into_inner()),
+            ),
             0.0,
         );
         // Unaligned, these two would sum to zero; the average must be q itself.
@@ -142,7 +168,11 @@ mod tests {
         // Near ±q: small perturbations either side of the hemisphere boundary.
         let near = |angle: f64, flip: bool| {
             let r = q * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), angle);
-            let r = if flip { UnitQuaternion::new_unchecked(-r.into_inner()) } else { r };
+            let r = if flip {
+                UnitQuaternion::new_unchecked(-r.into_inner())
+            } else {
+                r
+            };
             ArmTarget::new(pose_from_parts(Vector3::zeros(), r), 0.0)
         };
         let avg = ensemble_arm(&[near(0.01, false), near(-0.01, true)], 0.0).unwrap();

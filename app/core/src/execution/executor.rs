@@ -67,9 +67,7 @@ pub enum ExecutionError {
         step_s: f64,
     },
     /// A chunk whose step period differs from the chunks already queued.
-    #[error(
-        "chunk {sequence} has step period {step_s} s but the queued chunks use {expected_s} s"
-    )]
+    #[error("chunk {sequence} has step period {step_s} s but the queued chunks use {expected_s} s")]
     StepMismatch {
         /// The chunk's sequence number.
         sequence: u64,
@@ -79,7 +77,9 @@ pub enum ExecutionError {
         expected_s: f64,
     },
     /// A chunk observed before the newest queued chunk.
-    #[error("chunk {sequence} was observed before the newest queued chunk; chunks must arrive in observation order")]
+    #[error(
+        "chunk {sequence} was observed before the newest queued chunk; chunks must arrive in observation order"
+    )]
     OutOfOrder {
         /// The chunk's sequence number.
         sequence: u64,
@@ -135,10 +135,14 @@ impl ChunkExecutor {
     pub fn new(mode: ExecutionMode) -> Result<Self, ExecutionError> {
         match mode {
             ExecutionMode::TemporalEnsembling { k } if !(k.is_finite() && k >= 0.0) => {
-                return Err(ExecutionError::BadMode("ensembling k must be finite and >= 0"));
+                return Err(ExecutionError::BadMode(
+                    "ensembling k must be finite and >= 0",
+                ));
             }
             ExecutionMode::RecedingHorizon { execute_steps: 0 } => {
-                return Err(ExecutionError::BadMode("receding horizon must execute at least 1 step"));
+                return Err(ExecutionError::BadMode(
+                    "receding horizon must execute at least 1 step",
+                ));
             }
             _ => {}
         }
@@ -232,7 +236,9 @@ impl ChunkExecutor {
     pub fn target_at(&mut self, now: Timestamp) -> Option<ExecutedTarget> {
         match self.mode {
             ExecutionMode::TemporalEnsembling { k } => self.ensembled_at(now, k),
-            ExecutionMode::RecedingHorizon { execute_steps } => self.receding_at(now, execute_steps),
+            ExecutionMode::RecedingHorizon { execute_steps } => {
+                self.receding_at(now, execute_steps)
+            }
         }
     }
 
@@ -423,14 +429,21 @@ mod tests {
     fn ensembling_averages_overlapping_chunks_oldest_weighted_first() {
         let k = 0.5;
         let mut ex = ChunkExecutor::new(ExecutionMode::TemporalEnsembling { k }).unwrap();
-        ex.push(chunk(0, 0.0, 0.1, &[0.0, 0.10, 0.20, 0.30])).unwrap();
-        ex.push(chunk(1, 0.1, 0.1, &[0.12, 0.22, 0.32, 0.42])).unwrap();
-        ex.push(chunk(2, 0.2, 0.1, &[0.26, 0.36, 0.46, 0.56])).unwrap();
+        ex.push(chunk(0, 0.0, 0.1, &[0.0, 0.10, 0.20, 0.30]))
+            .unwrap();
+        ex.push(chunk(1, 0.1, 0.1, &[0.12, 0.22, 0.32, 0.42]))
+            .unwrap();
+        ex.push(chunk(2, 0.2, 0.1, &[0.26, 0.36, 0.46, 0.56]))
+            .unwrap();
         // At step 2 (t = 0.2): predictions 0.20 (oldest), 0.22, 0.26.
         let t = ex.target_at(at(0.2)).unwrap();
         let w = [1.0, (-k).exp(), (-2.0 * k).exp()];
         let expected = (0.20 * w[0] + 0.22 * w[1] + 0.26 * w[2]) / (w[0] + w[1] + w[2]);
-        assert!((x_of(&t) - expected).abs() < 1e-12, "{} vs {expected}", x_of(&t));
+        assert!(
+            (x_of(&t) - expected).abs() < 1e-12,
+            "{} vs {expected}",
+            x_of(&t)
+        );
         assert_eq!(t.contributing_chunks, 3);
         assert_eq!(t.newest_sequence, 2);
         assert_eq!(t.oldest_observed_at, at(0.0));
@@ -444,11 +457,15 @@ mod tests {
 
     #[test]
     fn receding_horizon_executes_n_then_switches() {
-        let mut ex = ChunkExecutor::new(ExecutionMode::RecedingHorizon { execute_steps: 2 }).unwrap();
+        let mut ex =
+            ChunkExecutor::new(ExecutionMode::RecedingHorizon { execute_steps: 2 }).unwrap();
         assert!(ex.wants_query(at(0.0)));
         ex.push(chunk(0, 0.0, 0.1, &[0.0, 0.1, 0.2, 0.3])).unwrap();
         assert!(!ex.wants_query(at(0.05)));
-        assert!(ex.wants_query(at(0.1)), "one step before the horizon runs out");
+        assert!(
+            ex.wants_query(at(0.1)),
+            "one step before the horizon runs out"
+        );
         ex.push(chunk(1, 0.1, 0.1, &[0.5, 0.6, 0.7, 0.8])).unwrap();
         assert!(!ex.wants_query(at(0.12)), "a pending chunk is waiting");
         // Still on chunk 0 until 2 steps have been executed.
@@ -475,11 +492,23 @@ mod tests {
     #[test]
     fn bad_chunks_and_modes_are_rejected() {
         let mut ex = ChunkExecutor::new(ExecutionMode::default()).unwrap();
-        assert!(matches!(ex.push(chunk(0, 0.0, 0.1, &[])), Err(ExecutionError::EmptyChunk { sequence: 0 })));
-        assert!(matches!(ex.push(chunk(1, 0.0, 0.0, &[0.0])), Err(ExecutionError::BadStep { .. })));
-        assert!(matches!(ex.push(chunk(1, 0.0, f64::NAN, &[0.0])), Err(ExecutionError::BadStep { .. })));
+        assert!(matches!(
+            ex.push(chunk(0, 0.0, 0.1, &[])),
+            Err(ExecutionError::EmptyChunk { sequence: 0 })
+        ));
+        assert!(matches!(
+            ex.push(chunk(1, 0.0, 0.0, &[0.0])),
+            Err(ExecutionError::BadStep { .. })
+        ));
+        assert!(matches!(
+            ex.push(chunk(1, 0.0, f64::NAN, &[0.0])),
+            Err(ExecutionError::BadStep { .. })
+        ));
         ex.push(chunk(2, 1.0, 0.1, &[0.0])).unwrap();
-        assert!(matches!(ex.push(chunk(3, 1.1, 0.05, &[0.0])), Err(ExecutionError::StepMismatch { .. })));
+        assert!(matches!(
+            ex.push(chunk(3, 1.1, 0.05, &[0.0])),
+            Err(ExecutionError::StepMismatch { .. })
+        ));
         let err = ex.push(chunk(4, 0.5, 0.1, &[0.0])).unwrap_err();
         assert!(err.to_string().contains("chunk 4"), "{err}");
         assert!(ChunkExecutor::new(ExecutionMode::RecedingHorizon { execute_steps: 0 }).is_err());
@@ -504,14 +533,20 @@ mod tests {
         let traj: Vec<f64> = (0..120).map(|i| 0.001 * i as f64).collect();
         let mut ex = ChunkExecutor::new(ExecutionMode::TemporalEnsembling { k: 0.01 }).unwrap();
         for q in 0..20usize {
-            ex.push(chunk(q as u64, q as f64 * 0.1, 0.1, &traj[q..q + 100])).unwrap();
+            ex.push(chunk(q as u64, q as f64 * 0.1, 0.1, &traj[q..q + 100]))
+                .unwrap();
             for tick in 0..10 {
                 let now = q as f64 * 0.1 + tick as f64 * 0.01;
                 let t = ex.target_at(at(now)).unwrap();
                 let expected = 0.001 * now / 0.1;
                 assert!((x_of(&t) - expected).abs() < 1e-12);
                 let r = both(expected);
-                assert!(rotation_distance_rad(&t.target.psm1.camera_from_tool, &r.psm1.camera_from_tool) < 1e-9);
+                assert!(
+                    rotation_distance_rad(
+                        &t.target.psm1.camera_from_tool,
+                        &r.psm1.camera_from_tool
+                    ) < 1e-9
+                );
             }
         }
     }

@@ -1,0 +1,402 @@
+//! Gate states, the reasons behind holds and faults, operator requests, and the event log.
+
+use std::fmt;
+
+use serde::{Deserialize, Serialize};
+
+use crate::camera::CameraId;
+use crate::frames::ArmId;
+use crate::representation::ActionRepresentation;
+use crate::safety::config::DeadmanSource;
+use crate::time::Timestamp;
+
+/// The supervised-autonomy state, owned by the control loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GateState {
+    /// No fresh robot state.
+    Disconnected,
+    /// Connected, no policy armed.
+    Idle,
+    /// Policy loaded and checks passed; waiting for the deadman.
+    Armed,
+    /// Deadman held: policy targets are streamed.
+    Running,
+    /// Holding the pose; a release and a new press resumes.
+    Holding,
+    /// Latched after a hard failure; only an acknowledgement leaves it.
+    Fault,
+}
+
+impl GateState {
+    /// The banner text.
+    pub const fn label(self) -> &'static str {
+        match self {
+            GateState::Disconnected => "Disconnected",
+            GateState::Idle => "Idle",
+            GateState::Armed => "Armed",
+            GateState::Running => "Running",
+            GateState::Holding => "Holding",
+            GateState::Fault => "Fault",
+        }
+    }
+}
+
+impl fmt::Display for GateState {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.label())
+    }
+}
+
+/// What the armed policy is, for checks and the log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PolicyInfo {
+    /// The bundle's or scripted policy's name.
+    pub name: String,
+    /// The representation its chunks are decoded with.
+    pub representation: ActionRepresentation,
+    /// The cameras it reads; each must deliver fresh frames while running.
+    pub cameras: Vec<CameraId>,
+}
+
+/// Something the operator (through the UI) asks the control loop to do.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "request", rename_all = "snake_case")]
+pub enum Request {
+    /// Arm this policy (from Idle).
+    Arm(PolicyInfo),
+    /// Disarm (from Armed, Running or Holding).
+    Disarm,
+    /// Acknowledge a latched fault (from Fault, back to Idle).
+    AcknowledgeFault,
+    /// Stop now: latch a fault and hold.
+    EmergencyStop,
+}
+
+impl Request {
+    /// A short name for logs.
+    pub const fn name(&self) -> &'static str {
+        match self {
+            Request::Arm(_) => "arm",
+            Request::Disarm => "disarm",
+            Request::AcknowledgeFault => "acknowledge",
+            Request::EmergencyStop => "emergency stop",
+        }
+    }
+}
+
+/// Why the gate is holding. Every hold needs a release and a new press to resume.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "reason", rename_all = "snake_case")]
+pub enum HoldReason {
+    /// The deadman was released (or its heartbeat went stale).
+    DeadmanReleased,
+    /// A camera the policy uses has no fresh frame.
+    FramesStale {
+        /// The camera.
+        camera: CameraId,
+        /// Age of its newest frame, seconds (`None`: never seen).
+        age_s: Option<f64>,
+    },
+    /// The newest chunk's observation is older than the limit.
+    ChunkStale {
+        /// Its age, seconds.
+        age_s: f64,
+    },
+    /// No chunk observed after the last resume arrived in time.
+    NoFreshChunk {
+        /// How long the gate waited, seconds.
+        waited_s: f64,
+    },
+    /// The chunk was decoded against a pose not measured when its frames were taken.
+    AnchorSkew {
+        /// `|anchor time − capture time|`, seconds.
+        skew_s: f64,
+    },
+    /// A target left the workspace.
+    Workspace {
+        /// The arm.
+        arm: ArmId,
+        /// The target position, metres, camera frame.
+        position_m: [f64; 3],
+    },
+}
+
+impl fmt::Display for HoldReason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            HoldReason::DeadmanReleased => write!(f, "deadman released"),
+            HoldReason::FramesStale {
+                camera,
+                age_s: Some(age),
+            } => {
+                write!(
+                    f,
+                    "camera {} stale ({:.0} ms old)",
+                    camera.label(),
+                    age * 1e3
+                )
+            }
+            HoldReason::FramesStale {
+                camera,
+                age_s: None,
+            } => {
+                write!(f, "camera {} has delivered no frame", camera.label())
+            }
+            HoldReason::ChunkStale { age_s } => {
+                write!(f, "newest chunk is {:.0} ms old", age_s * 1e3)
+            }
+            HoldReason::NoFreshChunk { waited_s } => {
+                write!(f, "no fresh chunk after {:.0} ms", waited_s * 1e3)
+            }
+            HoldReason::AnchorSkew { skew_s } => write!(
+                f,
+                "chunk anchor pose measured {:.0} ms away from its frames",
+                skew_s * 1e3
+            ),
+            HoldReason::Workspace { arm, position_m } => write!(
+                f,
+                "{arm} target ({:.1}, {:.1}, {:.1}) mm is outside the workspace",
+                position_m[0] * 1e3,
+                position_m[1] * 1e3,
+                position_m[2] * 1e3
+            ),
+        }
+    }
+}
+
+/// Which per-step quantity exceeded its limit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StepQuantity {
+    /// Tool-tip translation, metres.
+    Translation,
+    /// Tool rotation, radians.
+    Rotation,
+    /// Jaw angle, radians.
+    Jaw,
+}
+
+/// Why the gate latched a fault.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "reason", rename_all = "snake_case")]
+pub enum FaultReason {
+    /// Robot state stopped arriving.
+    BackendStale {
+        /// Age of the newest state, seconds (`None`: none at all).
+        age_s: Option<f64>,
+    },
+    /// An arm is not enabled, not homed, busy, or reports an error.
+    ArmNotReady {
+        /// The arm.
+        arm: ArmId,
+        /// What is wrong.
+        detail: String,
+    },
+    /// A policy target has a NaN or infinity.
+    NonFiniteTarget {
+        /// The arm.
+        arm: ArmId,
+    },
+    /// A target far from the measured pose (a fault, never a clamp).
+    TargetFarFromMeasured {
+        /// The arm.
+        arm: ArmId,
+        /// Translation from the measured tool, metres.
+        translation_m: f64,
+        /// Rotation from the measured tool, radians.
+        rotation_rad: f64,
+    },
+    /// A change between consecutive commands above its per-step limit.
+    StepTooLarge {
+        /// The arm.
+        arm: ArmId,
+        /// The quantity.
+        quantity: StepQuantity,
+        /// The change (metres or radians).
+        value: f64,
+        /// The limit (same unit).
+        limit: f64,
+    },
+    /// The policy produced output that could not be used (NaN, bad rotation, …).
+    PolicyOutputInvalid {
+        /// What the pipeline reported.
+        detail: String,
+    },
+    /// The operator pressed the stop control.
+    OperatorStop,
+}
+
+impl fmt::Display for FaultReason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            FaultReason::BackendStale { age_s: Some(a) } => {
+                write!(
+                    f,
+                    "robot state is {:.0} ms old: backend disconnected?",
+                    a * 1e3
+                )
+            }
+            FaultReason::BackendStale { age_s: None } => write!(f, "no robot state received"),
+            FaultReason::ArmNotReady { arm, detail } => write!(f, "{arm} not ready: {detail}"),
+            FaultReason::NonFiniteTarget { arm } => {
+                write!(f, "policy target for {arm} is not finite (NaN or infinity)")
+            }
+            FaultReason::TargetFarFromMeasured {
+                arm,
+                translation_m,
+                rotation_rad,
+            } => write!(
+                f,
+                "{arm} target is {:.1} mm / {:.1}° from the measured pose",
+                translation_m * 1e3,
+                rotation_rad.to_degrees()
+            ),
+            FaultReason::StepTooLarge {
+                arm,
+                quantity,
+                value,
+                limit,
+            } => match quantity {
+                StepQuantity::Translation => write!(
+                    f,
+                    "{arm} step of {:.2} mm exceeds the {:.2} mm per-tick limit",
+                    value * 1e3,
+                    limit * 1e3
+                ),
+                StepQuantity::Rotation => write!(
+                    f,
+                    "{arm} rotation step of {:.2}° exceeds the {:.2}° per-tick limit",
+                    value.to_degrees(),
+                    limit.to_degrees()
+                ),
+                StepQuantity::Jaw => write!(
+                    f,
+                    "{arm} jaw step of {:.3} rad exceeds the {:.3} rad per-tick limit",
+                    value, limit
+                ),
+            },
+            FaultReason::PolicyOutputInvalid { detail } => {
+                write!(f, "policy output invalid: {detail}")
+            }
+            FaultReason::OperatorStop => write!(f, "operator stop"),
+        }
+    }
+}
+
+/// What happened.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum EventKind {
+    /// The state changed.
+    StateChanged {
+        /// Before.
+        from: GateState,
+        /// After.
+        to: GateState,
+    },
+    /// A policy was armed.
+    Armed {
+        /// Its name.
+        policy: String,
+        /// Its representation.
+        representation: ActionRepresentation,
+    },
+    /// Arming was refused.
+    ArmRefused {
+        /// Why.
+        reason: String,
+    },
+    /// The policy was disarmed.
+    Disarmed,
+    /// The deadman became held.
+    DeadmanPressed,
+    /// The deadman became released.
+    DeadmanReleased {
+        /// Released because a source's heartbeat went stale rather than by a release sample.
+        timed_out: bool,
+        /// The sources not freshly held at that moment.
+        sources: Vec<DeadmanSource>,
+    },
+    /// Motion resumed from the current pose; stale chunks were discarded.
+    Resumed,
+    /// The gate started holding.
+    Hold {
+        /// Why.
+        reason: HoldReason,
+    },
+    /// A fault was latched.
+    Fault {
+        /// Why.
+        reason: FaultReason,
+    },
+    /// The operator acknowledged a fault.
+    FaultAcknowledged,
+    /// A request that does not apply in the current state.
+    RequestIgnored {
+        /// Which request.
+        request: String,
+        /// Why.
+        reason: String,
+    },
+    /// A target was clipped to a limit (logged when clipping starts).
+    LimitHit {
+        /// The arm.
+        arm: ArmId,
+        /// Which limit.
+        limit: String,
+        /// The value asked for.
+        requested: f64,
+        /// The value sent.
+        clipped_to: f64,
+    },
+}
+
+/// One timestamped entry of the session log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SafetyEvent {
+    /// When, on the control loop's clock.
+    pub at: Timestamp,
+    /// What.
+    pub kind: EventKind,
+}
+
+impl fmt::Display for SafetyEvent {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "[{:>10.3} s] ", self.at.as_secs_f64())?;
+        match &self.kind {
+            EventKind::StateChanged { from, to } => write!(f, "state {from} → {to}"),
+            EventKind::Armed {
+                policy,
+                representation,
+            } => write!(f, "armed policy `{policy}` ({representation})"),
+            EventKind::ArmRefused { reason } => write!(f, "arm refused: {reason}"),
+            EventKind::Disarmed => write!(f, "disarmed"),
+            EventKind::DeadmanPressed => write!(f, "deadman pressed"),
+            EventKind::DeadmanReleased { timed_out, sources } => {
+                let names: Vec<_> = sources.iter().map(|s| s.label()).collect();
+                if *timed_out {
+                    write!(f, "deadman heartbeat lost ({})", names.join(", "))
+                } else {
+                    write!(f, "deadman released ({})", names.join(", "))
+                }
+            }
+            EventKind::Resumed => write!(f, "resumed from the current pose"),
+            EventKind::Hold { reason } => write!(f, "holding: {reason}"),
+            EventKind::Fault { reason } => write!(f, "FAULT: {reason}"),
+            EventKind::FaultAcknowledged => write!(f, "fault acknowledged"),
+            EventKind::RequestIgnored { request, reason } => {
+                write!(f, "request `{request}` ignored: {reason}")
+            }
+            EventKind::LimitHit {
+                arm,
+                limit,
+                requested,
+                clipped_to,
+            } => write!(
+                f,
+                "{arm} {limit} limit: {requested:.3} clipped to {clipped_to:.3}"
+            ),
+        }
+    }
+}

@@ -1,0 +1,929 @@
+//! One test per rule of `shared/spec/safety.md`, each driven by an injected clock.
+
+use nalgebra::{UnitQuaternion, Vector3};
+
+use super::*;
+use crate::backend::{ArmState, OperatingState, RobotState};
+use crate::camera::CameraId;
+use crate::execution::ExecutedTarget;
+use crate::frames::{ArmId, ArmTarget, Bimanual, BimanualTarget, Pose, pose_from_parts};
+use crate::representation::ActionRepresentation;
+use crate::time::{Clock, ManualClock, Timestamp};
+
+const TICK_S: f64 = 0.01;
+
+fn home_pose(arm: ArmId) -> Pose {
+    let x = if arm == ArmId::Psm1 { 0.03 } else { -0.03 };
+    pose_from_parts(Vector3::new(x, 0.0, 0.12), UnitQuaternion::identity())
+}
+
+fn arm_state(arm: ArmId, at: Timestamp) -> ArmState {
+    ArmState {
+        measured_camera_from_tool: home_pose(arm),
+        measured_jaw_rad: 0.2,
+        setpoint_camera_from_tool: None,
+        operating_state: OperatingState::Enabled,
+        is_homed: true,
+        is_busy: false,
+        measured_at: at,
+        errors: vec![],
+        warnings: vec![],
+    }
+}
+
+fn policy() -> PolicyInfo {
+    PolicyInfo {
+        name: "scripted-tissue-lift".into(),
+        representation: ActionRepresentation::HybridRelative,
+        cameras: vec![CameraId::EndoscopeLeft, CameraId::WristPsm1],
+    }
+}
+
+/// A control loop in miniature: a clock, a robot that reports fresh state and tracks the
+/// last servo target, fresh cameras, and a deadman the test presses and releases.
+struct Fixture {
+    clock: ManualClock,
+    gate: SafetyGate,
+    robot: RobotState,
+    /// Keep the robot's state arriving.
+    robot_alive: bool,
+    /// Keep the cameras delivering.
+    cameras_alive: bool,
+    frames: Vec<(CameraId, Timestamp)>,
+    /// The deadman as the input thread sees it; `None` = the thread is frozen.
+    deadman: Option<bool>,
+    source: DeadmanSource,
+    requests: Vec<Request>,
+    candidate: Option<ExecutedTarget>,
+    policy_error: Option<String>,
+    events: Vec<SafetyEvent>,
+}
+
+impl Fixture {
+    fn new(config: SafetyConfig) -> Self {
+        let clock = ManualClock::new(Timestamp::from_secs_f64(10.0));
+        let now = clock.now();
+        let source = config.deadman_sources[0];
+        Self {
+            gate: SafetyGate::new(config).unwrap(),
+            robot: RobotState {
+                arms: Bimanual::new(arm_state(ArmId::Psm1, now), arm_state(ArmId::Psm2, now)),
+                received_at: now,
+                operator_present: None,
+            },
+            clock,
+            robot_alive: true,
+            cameras_alive: true,
+            frames: CameraId::ALL.iter().map(|c| (*c, now)).collect(),
+            deadman: Some(false),
+            source,
+            requests: vec![],
+            candidate: None,
+            policy_error: None,
+            events: vec![],
+        }
+    }
+
+    fn now(&self) -> Timestamp {
+        self.clock.now()
+    }
+
+    /// Advances one control period and runs one tick.
+    fn tick(&mut self) -> TickOutput {
+        self.clock.advance_s(TICK_S);
+        let now = self.now();
+        if self.robot_alive {
+            self.robot.received_at = now;
+            for (_, a) in [
+                (0, &mut self.robot.arms.psm1),
+                (1, &mut self.robot.arms.psm2),
+            ] {
+                a.measured_at = now;
+            }
+        }
+        if self.cameras_alive {
+            for f in &mut self.frames {
+                f.1 = now;
+            }
+        }
+        let samples: Vec<DeadmanSample> = self
+            .deadman
+            .map(|held| DeadmanSample {
+                source: self.source,
+                held,
+                sampled_at: now,
+            })
+            .into_iter()
+            .collect();
+        let requests = std::mem::take(&mut self.requests);
+        let policy_error = self.policy_error.take();
+        let out = self.gate.tick(&TickInput {
+            now,
+            robot: Some(&self.robot),
+            deadman: &samples,
+            camera_frames: &self.frames,
+            candidate: self.candidate.as_ref(),
+            policy_error: policy_error.as_deref(),
+            requests: &requests,
+        });
+        if let GateCommand::Servo(t) = out.command {
+            // The robot tracks its goal exactly.
+            self.robot.arms.psm1.measured_camera_from_tool = t.psm1.camera_from_tool;
+            self.robot.arms.psm2.measured_camera_from_tool = t.psm2.camera_from_tool;
+            self.robot.arms.psm1.measured_jaw_rad = t.psm1.jaw_rad;
+            self.robot.arms.psm2.measured_jaw_rad = t.psm2.jaw_rad;
+        }
+        self.events.extend(self.gate.drain_events());
+        out
+    }
+
+    fn ticks(&mut self, n: usize) -> Vec<TickOutput> {
+        (0..n).map(|_| self.tick()).collect()
+    }
+
+    /// A candidate near the measured pose, observed and anchored `age_s` ago.
+    fn fresh_candidate(&mut self, offset_m: f64) {
+        let now = self.now();
+        let target = self.robot.arms.as_ref().map(|_, a| {
+            let mut p = a.measured_camera_from_tool;
+            p.translation.vector.x += offset_m;
+            ArmTarget::new(p, a.measured_jaw_rad)
+        });
+        self.candidate = Some(candidate(target, now));
+    }
+
+    /// Arms from Idle, presses the deadman, and feeds a fresh candidate: Running and
+    /// streaming.
+    fn running(config: SafetyConfig) -> Self {
+        let mut f = Self::new(config);
+        f.tick();
+        assert_eq!(f.gate.state(), GateState::Idle);
+        f.requests.push(Request::Arm(policy()));
+        f.tick();
+        assert_eq!(f.gate.state(), GateState::Armed);
+        f.deadman = Some(true);
+        let out = f.tick();
+        assert_eq!(out.state, GateState::Running);
+        assert!(out.reset_execution);
+        f.fresh_candidate(0.0005);
+        let out = f.tick();
+        assert!(matches!(out.command, GateCommand::Servo(_)), "{out:?}");
+        f
+    }
+
+    fn has_event(&self, pred: impl Fn(&EventKind) -> bool) -> bool {
+        self.events.iter().any(|e| pred(&e.kind))
+    }
+
+    fn fault(&self) -> Option<FaultReason> {
+        self.gate.snapshot(self.now()).fault
+    }
+
+    fn hold_reason(&self) -> Option<HoldReason> {
+        self.gate.snapshot(self.now()).hold_reason
+    }
+}
+
+fn candidate(target: BimanualTarget, observed_at: Timestamp) -> ExecutedTarget {
+    ExecutedTarget {
+        target,
+        newest_observed_at: observed_at,
+        oldest_observed_at: observed_at,
+        newest_anchor_measured_at: observed_at,
+        newest_inferred_at: observed_at,
+        newest_sequence: 1,
+        contributing_chunks: 1,
+    }
+}
+
+fn is_hold(out: &TickOutput) -> bool {
+    matches!(out.command, GateCommand::Hold(_))
+}
+
+#[test]
+fn connects_and_disconnects_with_robot_state() {
+    let mut f = Fixture::new(SafetyConfig::default());
+    assert_eq!(f.gate.state(), GateState::Disconnected);
+    f.tick();
+    assert_eq!(f.gate.state(), GateState::Idle);
+    f.robot_alive = false;
+    // 100 ms limit: still Idle at 100 ms, Disconnected after.
+    f.ticks(10);
+    assert_eq!(f.gate.state(), GateState::Idle);
+    f.tick();
+    assert_eq!(f.gate.state(), GateState::Disconnected);
+    f.robot_alive = true;
+    f.tick();
+    assert_eq!(f.gate.state(), GateState::Idle);
+}
+
+#[test]
+fn arming_is_refused_unless_every_check_passes() {
+    let mut f = Fixture::new(SafetyConfig::default());
+    f.tick();
+    // Deadman held at arm time: refused (a taped-down pedal must not start the robot).
+    f.deadman = Some(true);
+    f.requests.push(Request::Arm(policy()));
+    f.tick();
+    assert_eq!(f.gate.state(), GateState::Idle);
+    assert!(f.has_event(
+        |e| matches!(e, EventKind::ArmRefused { reason } if reason.contains("deadman"))
+    ));
+    f.deadman = Some(false);
+    // An arm reporting an error.
+    f.robot.arms.psm2.errors.push("PSM2: tracking error".into());
+    f.requests.push(Request::Arm(policy()));
+    f.tick();
+    assert_eq!(f.gate.state(), GateState::Idle);
+    assert!(
+        f.has_event(|e| matches!(e, EventKind::ArmRefused { reason } if reason.contains("PSM2")))
+    );
+    f.robot.arms.psm2.errors.clear();
+    // Not homed.
+    f.robot.arms.psm1.is_homed = false;
+    f.requests.push(Request::Arm(policy()));
+    f.tick();
+    assert!(f.has_event(
+        |e| matches!(e, EventKind::ArmRefused { reason } if reason.contains("not homed"))
+    ));
+    f.robot.arms.psm1.is_homed = true;
+    // A policy with no cameras.
+    f.requests.push(Request::Arm(PolicyInfo {
+        cameras: vec![],
+        ..policy()
+    }));
+    f.tick();
+    assert_eq!(f.gate.state(), GateState::Idle);
+    // All good.
+    f.requests.push(Request::Arm(policy()));
+    f.tick();
+    assert_eq!(f.gate.state(), GateState::Armed);
+    assert!(f.has_event(|e| matches!(e, EventKind::Armed { policy, representation: ActionRepresentation::HybridRelative } if policy == "scripted-tissue-lift")));
+    // Arming again is not a valid request in Armed.
+    f.requests.push(Request::Arm(policy()));
+    f.tick();
+    assert!(f.has_event(|e| matches!(e, EventKind::RequestIgnored { .. })));
+}
+
+#[test]
+fn nothing_moves_before_the_deadman_is_held() {
+    let mut f = Fixture::new(SafetyConfig::default());
+    f.tick();
+    f.requests.push(Request::Arm(policy()));
+    f.fresh_candidate(0.0005);
+    for out in f.ticks(50) {
+        assert_eq!(out.state, GateState::Armed);
+        assert_eq!(out.command, GateCommand::None);
+    }
+}
+
+#[test]
+fn press_starts_running_from_a_fresh_query() {
+    let mut f = Fixture::new(SafetyConfig::default());
+    f.tick();
+    f.requests.push(Request::Arm(policy()));
+    f.tick();
+    // A candidate computed before the press: must never be executed.
+    f.fresh_candidate(0.0005);
+    f.deadman = Some(true);
+    let out = f.tick();
+    assert_eq!(out.state, GateState::Running);
+    assert!(
+        out.reset_execution,
+        "the executor must discard stale chunks"
+    );
+    assert_eq!(out.command, GateCommand::None);
+    let out = f.tick();
+    assert_eq!(
+        out.command,
+        GateCommand::None,
+        "a chunk observed before the press is stale"
+    );
+    f.fresh_candidate(0.0005);
+    let out = f.tick();
+    assert!(matches!(out.command, GateCommand::Servo(_)));
+    assert!(f.has_event(|e| matches!(e, EventKind::Resumed)));
+}
+
+#[test]
+fn release_holds_on_the_very_next_tick() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.fresh_candidate(0.0005);
+    f.deadman = Some(false);
+    let release_at = f.now();
+    let out = f.tick();
+    assert!(is_hold(&out), "{out:?}");
+    assert_eq!(out.state, GateState::Holding);
+    assert!(f.now().seconds_since(release_at) <= TICK_S + 1e-9);
+    assert_eq!(f.hold_reason(), Some(HoldReason::DeadmanReleased));
+    // Hold of the current measured pose.
+    let GateCommand::Hold(Some(held)) = out.command else {
+        panic!("hold carries the measured pose")
+    };
+    assert_eq!(
+        held.psm1.camera_from_tool,
+        f.robot.arms.psm1.measured_camera_from_tool
+    );
+    // And no further motion while released, however fresh the candidates.
+    for _ in 0..30 {
+        f.fresh_candidate(0.0005);
+        assert_eq!(f.tick().command, GateCommand::None);
+    }
+    assert!(f.has_event(|e| matches!(
+        e,
+        EventKind::DeadmanReleased {
+            timed_out: false,
+            ..
+        }
+    )));
+}
+
+#[test]
+fn deadman_is_a_heartbeat_so_a_frozen_input_thread_stops_motion() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    // The input thread freezes with the button "held": no more samples.
+    f.deadman = None;
+    let frozen_at = f.now();
+    let mut held_until = None;
+    for _ in 0..20 {
+        f.fresh_candidate(0.0005);
+        let out = f.tick();
+        if is_hold(&out) {
+            held_until = Some(f.now());
+            break;
+        }
+        assert!(matches!(out.command, GateCommand::Servo(_)));
+    }
+    let held_at = held_until.expect("the stale heartbeat must stop motion");
+    let waited = held_at.seconds_since(frozen_at);
+    // The last sample was taken at `frozen_at`; it is stale once older than 100 ms.
+    assert!(
+        waited > 0.1 - 1e-9 && waited <= 0.1 + TICK_S + 1e-9,
+        "{waited}"
+    );
+    assert!(f.has_event(|e| matches!(
+        e,
+        EventKind::DeadmanReleased {
+            timed_out: true,
+            ..
+        }
+    )));
+}
+
+#[test]
+fn pressing_again_resumes_from_the_current_pose() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.deadman = Some(false);
+    f.tick();
+    // Chunks made while holding (or before the release) are stale on resume.
+    f.fresh_candidate(0.0005);
+    f.ticks(5);
+    f.deadman = Some(true);
+    let out = f.tick();
+    assert_eq!(out.state, GateState::Running);
+    assert!(out.reset_execution);
+    assert_eq!(f.tick().command, GateCommand::None, "stale chunk discarded");
+    f.fresh_candidate(0.0005);
+    let out = f.tick();
+    let GateCommand::Servo(t) = out.command else {
+        panic!("fresh chunk runs")
+    };
+    assert!(t.is_finite());
+}
+
+#[test]
+fn any_configured_source_released_means_released() {
+    let config = SafetyConfig {
+        deadman_sources: vec![DeadmanSource::FootPedal, DeadmanSource::OperatorPresent],
+        ..SafetyConfig::default()
+    };
+    let mut f = Fixture::new(config);
+    f.source = DeadmanSource::FootPedal;
+    f.tick();
+    f.requests.push(Request::Arm(policy()));
+    f.tick();
+    // Pedal held, operator not present (from the robot): not held.
+    f.deadman = Some(true);
+    f.robot.operator_present = Some((false, f.now()));
+    f.ticks(3);
+    assert_eq!(f.gate.state(), GateState::Armed);
+    // Both held: running.
+    for _ in 0..2 {
+        f.robot.operator_present = Some((true, f.now().add_secs_f64(TICK_S)));
+        f.tick();
+    }
+    assert_eq!(f.gate.state(), GateState::Running);
+    let snap = f.gate.snapshot(f.now());
+    assert_eq!(snap.deadman_sources.len(), 2);
+    assert!(snap.deadman_sources.iter().all(|(_, held)| *held));
+    // The robot's operator-present sensor says released while the pedal is still held.
+    f.robot.operator_present = Some((false, f.now().add_secs_f64(TICK_S)));
+    let out = f.tick();
+    assert!(is_hold(&out));
+    assert!(f.has_event(|e| matches!(e, EventKind::DeadmanReleased { sources, .. } if sources == &vec![DeadmanSource::OperatorPresent])));
+}
+
+#[test]
+fn future_dated_and_out_of_order_samples_do_not_count() {
+    let mut f = Fixture::new(SafetyConfig::default());
+    f.tick();
+    f.requests.push(Request::Arm(policy()));
+    f.tick();
+    f.deadman = None;
+    // A sample stamped 1 s in the future would otherwise keep the deadman "fresh" for 1.1 s.
+    let now = f.now().add_secs_f64(TICK_S);
+    let future = DeadmanSample {
+        source: DeadmanSource::Keyboard,
+        held: true,
+        sampled_at: now.add_secs_f64(1.0),
+    };
+    let out = f.gate.tick(&TickInput {
+        now,
+        robot: Some(&f.robot),
+        deadman: &[future],
+        camera_frames: &f.frames,
+        candidate: None,
+        policy_error: None,
+        requests: &[],
+    });
+    assert_eq!(out.state, GateState::Armed);
+    // A release sample that arrives late but is newer than an earlier "held" wins.
+    let mut g = SafetyGate::new(SafetyConfig::default()).unwrap();
+    let t = Timestamp::from_secs_f64(5.0);
+    let robot = RobotState {
+        received_at: t,
+        ..f.robot.clone()
+    };
+    let samples = [
+        DeadmanSample {
+            source: DeadmanSource::Keyboard,
+            held: false,
+            sampled_at: t,
+        },
+        DeadmanSample {
+            source: DeadmanSource::Keyboard,
+            held: true,
+            sampled_at: t.add_secs_f64(-0.005),
+        },
+    ];
+    g.tick(&TickInput {
+        now: t,
+        robot: Some(&robot),
+        deadman: &samples,
+        camera_frames: &[],
+        candidate: None,
+        policy_error: None,
+        requests: &[],
+    });
+    assert!(!g.snapshot(t).deadman_held);
+}
+
+#[test]
+fn non_finite_target_faults_and_latches_until_acknowledged() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.fresh_candidate(0.0005);
+    if let Some(c) = f.candidate.as_mut() {
+        c.target.psm2.camera_from_tool.translation.vector.y = f64::NAN;
+    }
+    let out = f.tick();
+    assert_eq!(out.state, GateState::Fault);
+    assert!(is_hold(&out));
+    assert_eq!(
+        f.fault(),
+        Some(FaultReason::NonFiniteTarget { arm: ArmId::Psm2 })
+    );
+    // Latched: fresh good targets, deadman held, re-press, disarm — nothing leaves Fault.
+    f.fresh_candidate(0.0005);
+    f.deadman = Some(false);
+    f.tick();
+    f.deadman = Some(true);
+    f.requests.push(Request::Disarm);
+    for out in f.ticks(20) {
+        assert_eq!(out.state, GateState::Fault);
+        assert_eq!(out.command, GateCommand::None);
+    }
+    f.requests.push(Request::AcknowledgeFault);
+    f.tick();
+    assert_eq!(f.gate.state(), GateState::Idle);
+    assert!(f.has_event(|e| matches!(e, EventKind::FaultAcknowledged)));
+    assert!(
+        f.gate.snapshot(f.now()).policy.is_none(),
+        "acknowledging disarms"
+    );
+}
+
+#[test]
+fn policy_output_errors_fault_with_the_reason() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.policy_error =
+        Some("cannot decode chunk step 3, arm PSM1: entry 4 is not finite (NaN)".into());
+    let out = f.tick();
+    assert_eq!(out.state, GateState::Fault);
+    let reason = f.fault().unwrap();
+    assert!(reason.to_string().contains("step 3, arm PSM1"), "{reason}");
+    // Also while merely Armed.
+    let mut f = Fixture::new(SafetyConfig::default());
+    f.tick();
+    f.requests.push(Request::Arm(policy()));
+    f.tick();
+    f.policy_error = Some("NaN".into());
+    f.tick();
+    assert_eq!(f.gate.state(), GateState::Fault);
+}
+
+#[test]
+fn per_step_translation_rotation_and_jaw_limits_fault() {
+    let config = SafetyConfig::default();
+    // Translation: 1.5 mm in one tick against a 1 mm limit.
+    let mut f = Fixture::running(config.clone());
+    f.fresh_candidate(0.0015);
+    let out = f.tick();
+    assert_eq!(out.state, GateState::Fault);
+    assert!(matches!(
+        f.fault(),
+        Some(FaultReason::StepTooLarge {
+            quantity: StepQuantity::Translation,
+            arm: ArmId::Psm1,
+            ..
+        })
+    ));
+    // Rotation: 0.03 rad against 0.02.
+    let mut f = Fixture::running(config.clone());
+    f.fresh_candidate(0.0);
+    if let Some(c) = f.candidate.as_mut() {
+        c.target.psm2.camera_from_tool.rotation *=
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.03);
+    }
+    f.tick();
+    assert!(matches!(
+        f.fault(),
+        Some(FaultReason::StepTooLarge {
+            quantity: StepQuantity::Rotation,
+            arm: ArmId::Psm2,
+            ..
+        })
+    ));
+    // Jaw: 0.08 rad against 0.05.
+    let mut f = Fixture::running(config.clone());
+    f.fresh_candidate(0.0);
+    if let Some(c) = f.candidate.as_mut() {
+        c.target.psm1.jaw_rad += 0.08;
+    }
+    f.tick();
+    assert!(matches!(
+        f.fault(),
+        Some(FaultReason::StepTooLarge {
+            quantity: StepQuantity::Jaw,
+            ..
+        })
+    ));
+    let text = f.fault().unwrap().to_string();
+    assert!(
+        text.contains("jaw step") && text.contains("0.050"),
+        "{text}"
+    );
+    // Just inside every limit streams.
+    let mut f = Fixture::running(config);
+    for _ in 0..10 {
+        f.fresh_candidate(0.00099);
+        assert!(matches!(f.tick().command, GateCommand::Servo(_)));
+    }
+}
+
+#[test]
+fn steps_are_measured_against_the_last_command_not_the_lagging_measurement() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    // The robot stops tracking (measured stays put) while targets creep 0.9 mm per tick:
+    // each step is fine, but the target walks away from the measured pose until the
+    // deviation limit (10 mm) faults it.
+    let start = f.robot.arms.psm1.measured_camera_from_tool;
+    let mut offset = 0.0;
+    let mut faulted = false;
+    for _ in 0..30 {
+        offset += 0.0009;
+        let mut target = f
+            .robot
+            .arms
+            .as_ref()
+            .map(|_, a| ArmTarget::new(a.measured_camera_from_tool, a.measured_jaw_rad));
+        target.psm1.camera_from_tool = start;
+        target.psm1.camera_from_tool.translation.vector.x += offset;
+        target.psm2 = ArmTarget::new(
+            f.robot.arms.psm2.measured_camera_from_tool,
+            f.robot.arms.psm2.measured_jaw_rad,
+        );
+        f.candidate = Some(candidate(target, f.now()));
+        let out = f.tick();
+        f.robot.arms.psm1.measured_camera_from_tool = start;
+        if out.state == GateState::Fault {
+            faulted = true;
+            break;
+        }
+    }
+    assert!(faulted);
+    assert!(
+        matches!(f.fault(), Some(FaultReason::TargetFarFromMeasured { arm: ArmId::Psm1, translation_m, .. }) if translation_m > 0.01)
+    );
+}
+
+#[test]
+fn target_far_from_measured_is_a_fault_not_a_clamp() {
+    let config = SafetyConfig {
+        max_step_translation_m: 0.05,
+        ..SafetyConfig::default()
+    };
+    let mut f = Fixture::running(config);
+    f.fresh_candidate(0.02);
+    let out = f.tick();
+    assert_eq!(out.state, GateState::Fault);
+    assert!(is_hold(&out));
+    let reason = f.fault().unwrap();
+    assert!(matches!(reason, FaultReason::TargetFarFromMeasured { .. }));
+    assert!(reason.to_string().contains("20.0 mm"), "{reason}");
+}
+
+#[test]
+fn workspace_exit_holds_and_needs_a_new_press() {
+    let config = SafetyConfig {
+        workspace: Workspace::Box {
+            min_m: [-0.1, -0.1, 0.02],
+            max_m: [0.0305, 0.1, 0.25],
+        },
+        ..SafetyConfig::default()
+    };
+    let mut f = Fixture::running(config);
+    // psm1 sits at x = 30.5 mm after the first step; 0.5 mm more leaves the box.
+    f.fresh_candidate(0.0005);
+    let out = f.tick();
+    assert_eq!(out.state, GateState::Holding, "{out:?}");
+    assert!(is_hold(&out));
+    assert!(matches!(
+        f.hold_reason(),
+        Some(HoldReason::Workspace {
+            arm: ArmId::Psm1,
+            ..
+        })
+    ));
+    // A target back inside does not resume by itself while the deadman stays held.
+    f.fresh_candidate(-0.0005);
+    for out in f.ticks(10) {
+        assert_eq!(out.state, GateState::Holding);
+        assert_eq!(out.command, GateCommand::None);
+    }
+    // Release and press: resumes.
+    f.deadman = Some(false);
+    f.tick();
+    f.deadman = Some(true);
+    let out = f.tick();
+    assert_eq!(out.state, GateState::Running);
+    assert!(out.reset_execution);
+}
+
+#[test]
+fn jaw_outside_range_is_clipped_and_logged_once() {
+    let mut f = Fixture::running(SafetyConfig {
+        max_step_jaw_rad: 10.0,
+        ..SafetyConfig::default()
+    });
+    for _ in 0..5 {
+        f.fresh_candidate(0.0);
+        if let Some(c) = f.candidate.as_mut() {
+            c.target.psm2.jaw_rad = 2.0;
+        }
+        let GateCommand::Servo(t) = f.tick().command else {
+            panic!("clipping is not a fault")
+        };
+        assert!((t.psm2.jaw_rad - 1.396).abs() < 1e-12);
+    }
+    let hits = f
+        .events
+        .iter()
+        .filter(|e| {
+            matches!(
+                e.kind,
+                EventKind::LimitHit {
+                    arm: ArmId::Psm2,
+                    ..
+                }
+            )
+        })
+        .count();
+    assert_eq!(hits, 1, "logged when clipping starts, not every tick");
+}
+
+#[test]
+fn stale_camera_frames_hold() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.cameras_alive = false;
+    // 200 ms limit.
+    let mut held = None;
+    for i in 0..30 {
+        f.fresh_candidate(0.0);
+        let out = f.tick();
+        if is_hold(&out) {
+            held = Some(i);
+            break;
+        }
+    }
+    assert_eq!(
+        held,
+        Some(20),
+        "held on the first tick a frame is older than 200 ms"
+    );
+    assert!(matches!(
+        f.hold_reason(),
+        Some(HoldReason::FramesStale {
+            camera: CameraId::EndoscopeLeft,
+            ..
+        })
+    ));
+    // Cameras the policy does not use do not matter.
+    let mut f = Fixture::running(SafetyConfig::default());
+    for frame in &mut f.frames {
+        if frame.0 == CameraId::WristPsm2 {
+            frame.1 = Timestamp::ZERO;
+        }
+    }
+    f.fresh_candidate(0.0);
+    assert!(matches!(f.tick().command, GateCommand::Servo(_)));
+}
+
+#[test]
+fn frames_recovering_does_not_resume_without_a_new_press() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.cameras_alive = false;
+    f.ticks(25);
+    assert_eq!(f.gate.state(), GateState::Holding);
+    f.cameras_alive = true;
+    f.fresh_candidate(0.0);
+    for out in f.ticks(10) {
+        assert_eq!(out.state, GateState::Holding);
+    }
+}
+
+#[test]
+fn old_chunks_are_not_executed() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.fresh_candidate(0.0);
+    // The same candidate, never refreshed: it ages past 500 ms.
+    let mut outs = vec![];
+    for _ in 0..60 {
+        let out = f.tick();
+        outs.push(out);
+        if out.state != GateState::Running {
+            break;
+        }
+    }
+    assert_eq!(f.gate.state(), GateState::Holding);
+    assert!(matches!(f.hold_reason(), Some(HoldReason::ChunkStale { age_s }) if age_s > 0.5));
+    let servos = outs
+        .iter()
+        .filter(|o| matches!(o.command, GateCommand::Servo(_)))
+        .count();
+    assert_eq!(servos, 50, "executed only while younger than 500 ms");
+}
+
+#[test]
+fn no_fresh_chunk_after_resume_holds() {
+    let mut f = Fixture::new(SafetyConfig::default());
+    f.tick();
+    f.requests.push(Request::Arm(policy()));
+    f.tick();
+    f.deadman = Some(true);
+    f.tick();
+    // Inference never answers.
+    let outs = f.ticks(60);
+    assert!(
+        outs.iter()
+            .all(|o| !matches!(o.command, GateCommand::Servo(_)))
+    );
+    assert!(matches!(
+        f.hold_reason(),
+        Some(HoldReason::NoFreshChunk { .. })
+    ));
+}
+
+#[test]
+fn anchor_measured_away_from_the_frames_holds() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.fresh_candidate(0.0);
+    if let Some(c) = f.candidate.as_mut() {
+        c.newest_anchor_measured_at = c.newest_observed_at.add_secs_f64(-0.05);
+    }
+    let out = f.tick();
+    assert_eq!(out.state, GateState::Holding);
+    assert!(
+        matches!(f.hold_reason(), Some(HoldReason::AnchorSkew { skew_s }) if (skew_s - 0.05).abs() < 1e-6)
+    );
+}
+
+#[test]
+fn backend_health_faults_while_engaged() {
+    // An error reported by an arm.
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.robot.arms.psm1.errors.push("PSM1: joint 3 limit".into());
+    let out = f.tick();
+    assert_eq!(out.state, GateState::Fault);
+    assert!(is_hold(&out));
+    assert!(f.fault().unwrap().to_string().contains("joint 3 limit"));
+    // An arm disabled under us.
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.robot.arms.psm2.operating_state = OperatingState::Disabled;
+    f.tick();
+    assert!(matches!(
+        f.fault(),
+        Some(FaultReason::ArmNotReady {
+            arm: ArmId::Psm2,
+            ..
+        })
+    ));
+    // State updates stop arriving (robot disconnected).
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.robot_alive = false;
+    let mut faulted_after = None;
+    for i in 1..=20 {
+        f.fresh_candidate(0.0);
+        let out = f.tick();
+        if out.state == GateState::Fault {
+            faulted_after = Some(i);
+            break;
+        }
+    }
+    assert_eq!(
+        faulted_after,
+        Some(11),
+        "faults on the first tick the state is older than 100 ms"
+    );
+    assert!(matches!(f.fault(), Some(FaultReason::BackendStale { .. })));
+    // Acknowledging while still disconnected lands in Disconnected, not Idle.
+    f.requests.push(Request::AcknowledgeFault);
+    f.tick();
+    assert_eq!(f.gate.state(), GateState::Disconnected);
+}
+
+#[test]
+fn disarm_while_running_holds_and_goes_idle() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.requests.push(Request::Disarm);
+    let out = f.tick();
+    assert_eq!(out.state, GateState::Idle);
+    assert!(is_hold(&out));
+    f.fresh_candidate(0.0);
+    for out in f.ticks(10) {
+        assert_eq!(out.command, GateCommand::None);
+    }
+}
+
+#[test]
+fn emergency_stop_latches_from_any_state() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.requests.push(Request::EmergencyStop);
+    let out = f.tick();
+    assert_eq!(out.state, GateState::Fault);
+    assert!(is_hold(&out));
+    assert_eq!(f.fault(), Some(FaultReason::OperatorStop));
+    let mut f = Fixture::new(SafetyConfig::default());
+    f.tick();
+    f.requests.push(Request::EmergencyStop);
+    f.tick();
+    assert_eq!(f.gate.state(), GateState::Fault);
+}
+
+#[test]
+fn event_log_records_the_session_readably() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.deadman = Some(false);
+    f.tick();
+    f.requests.push(Request::Disarm);
+    f.tick();
+    let lines: Vec<String> = f.events.iter().map(ToString::to_string).collect();
+    let joined = lines.join("\n");
+    for needle in [
+        "state Disconnected → Idle",
+        "armed policy `scripted-tissue-lift` (hybrid-relative)",
+        "deadman pressed",
+        "resumed from the current pose",
+        "deadman released (keyboard)",
+        "holding: deadman released",
+        "disarmed",
+        "state Holding → Idle",
+    ] {
+        assert!(joined.contains(needle), "missing {needle:?} in\n{joined}");
+    }
+    // Timestamps are non-decreasing and come from the injected clock.
+    assert!(f.events.windows(2).all(|w| w[0].at <= w[1].at));
+    assert!(f.events[0].at >= Timestamp::from_secs_f64(10.0));
+    // Events serialise for the on-disk session log.
+    let json = serde_json::to_string(&f.events).unwrap();
+    assert!(json.contains("\"event\":\"armed\""));
+}
+
+#[test]
+fn invalid_config_is_refused() {
+    let err = SafetyGate::new(SafetyConfig {
+        deadman_timeout_s: 0.0,
+        ..SafetyConfig::default()
+    })
+    .unwrap_err();
+    assert_eq!(err.field, "deadman_timeout_s");
+}
