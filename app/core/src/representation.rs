@@ -378,7 +378,7 @@ mod tests {
         tol: f64,
     ) -> Result<(), TestCaseError> {
         for (i, (x, y)) in a.iter().zip(b).enumerate() {
-            prop_assert!((x - y).abs() < tol, "entry {i}: {x} vs {y}");
+            prop_assert!((x - y).abs() <= tol, "entry {i}: {x} vs {y}");
         }
         Ok(())
     }
@@ -454,7 +454,7 @@ mod tests {
             let decoded = decode_action(rep, &anchor, &after, 0).unwrap();
             assert_targets_close(&decoded, &shifted, 1e-9)?;
             // Camera-centric ignores the anchor entirely.
-            prop_assert_eq!(encode_action(rep, &anchor, &target), encode_action(rep, &Bimanual::new(Pose::identity(), Pose::identity()), &target));
+            assert_vectors_close(&encode_action(rep, &anchor, &target), &encode_action(rep, &Bimanual::new(Pose::identity(), Pose::identity()), &target), 0.0)?;
         }
     }
 

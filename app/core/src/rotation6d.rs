@@ -96,7 +96,7 @@ mod tests {
         #![proptest_config(ProptestConfig::with_cases(2000))]
 
         #[test]
-        fn rotation_round_trips_through_6d(ax in -1.0..1.0f64, ay in -1.0..1.0f64, az in -1.0..1.0f64, angle in -3.14..3.14f64) {
+        fn rotation_round_trips_through_6d(ax in -1.0..1.0f64, ay in -1.0..1.0f64, az in -1.0..1.0f64, angle in -std::f64::consts::PI..std::f64::consts::PI) {
             let axis = Vector3::new(ax, ay, az);
             prop_assume!(axis.norm() > 1e-3);
             let q = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(axis), angle);

@@ -530,13 +530,13 @@ mod tests {
     #[test]
     fn identical_overlapping_chunks_reproduce_the_trajectory() {
         // A policy that always predicts the same absolute trajectory must be executed exactly.
-        let traj: Vec<f64> = (0..120).map(|i| 0.001 * i as f64).collect();
+        let traj: Vec<f64> = (0..120).map(|i| 0.001 * f64::from(i)).collect();
         let mut ex = ChunkExecutor::new(ExecutionMode::TemporalEnsembling { k: 0.01 }).unwrap();
         for q in 0..20usize {
             ex.push(chunk(q as u64, q as f64 * 0.1, 0.1, &traj[q..q + 100]))
                 .unwrap();
             for tick in 0..10 {
-                let now = q as f64 * 0.1 + tick as f64 * 0.01;
+                let now = q as f64 * 0.1 + f64::from(tick) * 0.01;
                 let t = ex.target_at(at(now)).unwrap();
                 let expected = 0.001 * now / 0.1;
                 assert!((x_of(&t) - expected).abs() < 1e-12);

@@ -548,8 +548,8 @@ impl SafetyGate {
         let [jaw_min, jaw_max] = self.config.jaw_range_rad;
         for arm in ArmId::ALL {
             let requested = target.get(arm).jaw_rad;
+            let clipping = requested < jaw_min || requested > jaw_max;
             let clipped = requested.clamp(jaw_min, jaw_max);
-            let clipping = clipped != requested;
             if clipping && !*self.jaw_clipping.get(arm) {
                 self.log(
                     now,
