@@ -8,7 +8,11 @@
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::representation::{ACTION_DIM, ARM_DIM, ActionVector, JAW_OFFSET, ROTATION_OFFSET};
+use crate::frames::{Bimanual, BimanualTarget, Pose};
+use crate::representation::{
+    ACTION_DIM, ARM_DIM, ActionRepresentation, ActionVector, JAW_OFFSET, ROTATION_OFFSET,
+    encode_action,
+};
 
 /// The follow-up code's floor on the position standard deviation.
 pub const DEFAULT_STD_FLOOR: f64 = 0.01;
@@ -46,6 +50,16 @@ pub enum StatsError {
         index: usize,
         /// The entry.
         value: f64,
+    },
+    /// An episode whose setpoint and measurement series differ in length.
+    #[error("episode {episode} has {setpoints} setpoints but {measured} measured poses")]
+    LengthMismatch {
+        /// Index of the episode.
+        episode: usize,
+        /// Number of setpoints.
+        setpoints: usize,
+        /// Number of measured poses.
+        measured: usize,
     },
     /// A floor that is not a positive finite number.
     #[error("std floor must be positive and finite, got {0}")]
@@ -122,6 +136,38 @@ impl ActionStats {
             std,
             normalized,
         })
+    }
+
+    /// Statistics exactly as training sees its actions: for every frame `t` of every episode,
+    /// the chunk of the next `chunk_len` setpoints (fewer at the episode's end, padding
+    /// excluded) encoded against the pose measured at `t`.
+    ///
+    /// Each episode is `(setpoints, measured)`, one entry per frame.
+    pub fn from_episodes<'a>(
+        representation: ActionRepresentation,
+        episodes: impl IntoIterator<Item = (&'a [BimanualTarget], &'a [Bimanual<Pose>])>,
+        chunk_len: usize,
+        std_floor: f64,
+    ) -> Result<Self, StatsError> {
+        let mut encoded = Vec::new();
+        for (episode, (setpoints, measured)) in episodes.into_iter().enumerate() {
+            if setpoints.len() != measured.len() {
+                return Err(StatsError::LengthMismatch {
+                    episode,
+                    setpoints: setpoints.len(),
+                    measured: measured.len(),
+                });
+            }
+            for (t, anchor) in measured.iter().enumerate() {
+                let end = (t + chunk_len).min(setpoints.len());
+                encoded.extend(
+                    setpoints[t..end]
+                        .iter()
+                        .map(|target| encode_action(representation, anchor, target)),
+                );
+            }
+        }
+        Self::compute(encoded.iter(), std_floor)
     }
 
     /// Identity statistics: nothing is changed by normalisation.
@@ -237,6 +283,53 @@ mod tests {
         s.mean[19] = f64::INFINITY;
         let err = s.validate().unwrap_err();
         assert!(err.to_string().contains("`mean`") && err.to_string().contains("19"));
+    }
+
+    #[test]
+    #[allow(clippy::needless_range_loop, reason = "indices spell out the definition")]
+    fn episode_statistics_encode_every_chunk_against_its_own_anchor() {
+        use crate::frames::{ArmTarget, pose_from_parts};
+        use nalgebra::{UnitQuaternion, Vector3};
+        let pose = |x: f64| pose_from_parts(Vector3::new(x, 0.0, 0.1), UnitQuaternion::identity());
+        let setpoints: Vec<BimanualTarget> = (0..5)
+            .map(|i| {
+                let x = 0.01 * f64::from(i);
+                Bimanual::new(ArmTarget::new(pose(x), 0.1), ArmTarget::new(pose(-x), 0.2))
+            })
+            .collect();
+        // Measured lags the setpoint by 1 mm.
+        let measured: Vec<Bimanual<Pose>> = setpoints
+            .iter()
+            .map(|t| t.map(|_, a| pose(a.camera_from_tool.translation.x - 0.001)))
+            .collect();
+        let rep = ActionRepresentation::HybridRelative;
+        let stats =
+            ActionStats::from_episodes(rep, [(&setpoints[..], &measured[..])], 3, 1e-3).unwrap();
+        // By hand: chunks [0,1,2], [1,2,3], [2,3,4], [3,4], [4] against anchors 0..4.
+        let mut by_hand = vec![];
+        for t in 0..5 {
+            for s in t..(t + 3).min(5) {
+                by_hand.push(encode_action(rep, &measured[t], &setpoints[s]));
+            }
+        }
+        assert_eq!(by_hand.len(), 12);
+        assert_eq!(stats, ActionStats::compute(by_hand.iter(), 1e-3).unwrap());
+        // psm1 x deltas: 0.001 + 0.01·{0,1,2, 0,1,2, 0,1,2, 0,1, 0} → mean 0.001 + 0.01·10/12.
+        assert!(
+            (stats.mean[0] - (0.001 + 0.1 / 12.0)).abs() < 1e-12,
+            "{}",
+            stats.mean[0]
+        );
+        let err = ActionStats::from_episodes(rep, [(&setpoints[..], &measured[..4])], 3, 1e-3)
+            .unwrap_err();
+        assert!(matches!(
+            err,
+            StatsError::LengthMismatch {
+                episode: 0,
+                setpoints: 5,
+                measured: 4
+            }
+        ));
     }
 
     proptest! {

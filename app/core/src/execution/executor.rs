@@ -84,6 +84,14 @@ pub enum ExecutionError {
         /// The chunk's sequence number.
         sequence: u64,
     },
+    /// A chunk observed before the last resume: it predates the current pose.
+    #[error(
+        "chunk {sequence} was observed before motion last resumed; it is stale and was discarded"
+    )]
+    ObservedBeforeReset {
+        /// The chunk's sequence number.
+        sequence: u64,
+    },
     /// A bad mode parameter.
     #[error("invalid execution mode: {0}")]
     BadMode(&'static str),
@@ -118,6 +126,9 @@ pub struct ChunkExecutor {
     /// Oldest first. Ensembling keeps every chunk that still covers the present; receding
     /// horizon keeps the executing chunk at the front and at most one pending behind it.
     chunks: VecDeque<TimedChunk>,
+    /// Chunks observed before this are refused (set by [`ChunkExecutor::reset_since`]), so a
+    /// query that was in flight during a resume can never contribute.
+    observed_floor: Timestamp,
     /// Origin of the ensembling grid: the first chunk's observation time since the last reset.
     /// Fixed until the next reset so step indices never shift under a running ensemble.
     epoch: Option<Timestamp>,
@@ -149,6 +160,7 @@ impl ChunkExecutor {
         Ok(Self {
             mode,
             chunks: VecDeque::new(),
+            observed_floor: Timestamp::ZERO,
             epoch: None,
         })
     }
@@ -163,6 +175,13 @@ impl ChunkExecutor {
     pub fn reset(&mut self) {
         self.chunks.clear();
         self.epoch = None;
+    }
+
+    /// [`Self::reset`], and refuses from now on any chunk observed before `since`: an
+    /// inference that was already running when motion resumed delivers a stale chunk.
+    pub fn reset_since(&mut self, since: Timestamp) {
+        self.reset();
+        self.observed_floor = self.observed_floor.max(since);
     }
 
     /// Number of chunks held.
@@ -186,6 +205,11 @@ impl ChunkExecutor {
             return Err(ExecutionError::BadStep {
                 sequence: chunk.sequence,
                 step_s: chunk.step_s,
+            });
+        }
+        if chunk.observed_at < self.observed_floor {
+            return Err(ExecutionError::ObservedBeforeReset {
+                sequence: chunk.sequence,
             });
         }
         if let Some(newest) = self.chunks.back() {
@@ -490,6 +514,19 @@ mod tests {
     }
 
     #[test]
+    fn a_chunk_in_flight_during_a_resume_is_refused() {
+        let mut ex = ChunkExecutor::new(ExecutionMode::default()).unwrap();
+        ex.push(chunk(0, 0.0, 0.1, &[0.0; 10])).unwrap();
+        // Resume at t = 0.5; the query observed at 0.45 was already running.
+        ex.reset_since(at(0.5));
+        let err = ex.push(chunk(1, 0.45, 0.1, &[0.0; 10])).unwrap_err();
+        assert_eq!(err, ExecutionError::ObservedBeforeReset { sequence: 1 });
+        assert!(ex.target_at(at(0.5)).is_none());
+        ex.push(chunk(2, 0.5, 0.1, &[0.0; 10])).unwrap();
+        assert_eq!(ex.target_at(at(0.52)).unwrap().oldest_observed_at, at(0.5));
+    }
+
+    #[test]
     fn bad_chunks_and_modes_are_rejected() {
         let mut ex = ChunkExecutor::new(ExecutionMode::default()).unwrap();
         assert!(matches!(
@@ -547,6 +584,72 @@ mod tests {
                         &r.psm1.camera_from_tool
                     ) < 1e-9
                 );
+            }
+        }
+    }
+
+    mod properties {
+        use super::*;
+        use proptest::prelude::*;
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(300))]
+
+            /// Every ensembled position lies within the range of the predictions made for
+            /// its two neighbouring steps, whatever the weights.
+            #[test]
+            fn ensembled_targets_stay_within_the_predictions(
+                k in 0.0..2.0f64,
+                chunk_len in 2usize..30,
+                values in prop::collection::vec(prop::collection::vec(-0.05..0.05f64, 30), 1..30),
+                probe in 0.0..1.0f64,
+            ) {
+                let mut ex = ChunkExecutor::new(ExecutionMode::TemporalEnsembling { k }).unwrap();
+                for (q, xs) in values.iter().enumerate() {
+                    ex.push(chunk(q as u64, q as f64 * 0.1, 0.1, &xs[..chunk_len])).unwrap();
+                }
+                let last = values.len() - 1;
+                let now_s = (last as f64 + probe * (chunk_len as f64 - 1.0).min(1.0)) * 0.1;
+                let t = ex.target_at(at(now_s)).unwrap();
+                let s0 = (now_s / 0.1 + 1e-9).floor() as usize;
+                let mut lo = f64::INFINITY;
+                let mut hi = f64::NEG_INFINITY;
+                for (q, xs) in values.iter().enumerate() {
+                    for s in [s0, s0 + 1] {
+                        if s >= q && s - q < chunk_len {
+                            lo = lo.min(xs[s - q]);
+                            hi = hi.max(xs[s - q]);
+                        }
+                    }
+                }
+                let x = x_of(&t);
+                prop_assert!(x >= lo - 1e-12 && x <= hi + 1e-12, "{x} not in [{lo}, {hi}]");
+            }
+
+            /// Receding horizon executes exactly the interpolated elements of the right chunk.
+            #[test]
+            fn receding_horizon_samples_the_executing_chunk(
+                n in 1usize..8,
+                chunk_len in 8usize..16,
+                queries in 1usize..6,
+                tick_fraction in 0.0..1.0f64,
+            ) {
+                let mut ex = ChunkExecutor::new(ExecutionMode::RecedingHorizon { execute_steps: n }).unwrap();
+                // Chunk q is observed at q·n steps, predicting x = 1000·q + j for element j.
+                let value = |q: usize, j: usize| 1000.0 * q as f64 + j as f64;
+                for q in 0..queries {
+                    let xs: Vec<f64> = (0..chunk_len).map(|j| value(q, j)).collect();
+                    ex.push(chunk(q as u64, (q * n) as f64 * 0.1, 0.1, &xs)).unwrap();
+                    // Execute ticks of this chunk's horizon before the next arrives.
+                    for tick in 0..(n * 10) {
+                        let u = (q * n) as f64 + (tick as f64 + tick_fraction) / 10.0;
+                        let Some(t) = ex.target_at(at(u * 0.1)) else { continue };
+                        let local = u - (q * n) as f64;
+                        let expected = value(q, 0) + local;
+                        prop_assert!((x_of(&t) - expected).abs() < 1e-6, "q {q} u {u}: {} vs {expected}", x_of(&t));
+                        prop_assert_eq!(t.newest_sequence, q as u64);
+                    }
+                }
             }
         }
     }

@@ -72,7 +72,8 @@ pub struct TickOutput {
     /// What to send.
     pub command: GateCommand,
     /// Discard every queued chunk and re-query the policy: motion (re)starts from the
-    /// current pose.
+    /// current pose. The control loop calls
+    /// [`ChunkExecutor::reset_since`](crate::execution::ChunkExecutor::reset_since)`(now)`.
     pub reset_execution: bool,
 }
 
