@@ -286,7 +286,10 @@ mod tests {
     }
 
     #[test]
-    #[allow(clippy::needless_range_loop, reason = "indices spell out the definition")]
+    #[allow(
+        clippy::needless_range_loop,
+        reason = "indices spell out the definition"
+    )]
     fn episode_statistics_encode_every_chunk_against_its_own_anchor() {
         use crate::frames::{ArmTarget, pose_from_parts};
         use nalgebra::{UnitQuaternion, Vector3};
