@@ -10,20 +10,20 @@ use std::process::Command;
 
 use serde_json::Value;
 
-/// Crate-name prefixes no core crate may pull in: GUI, rendering, windowing, input devices,
-/// cameras, ONNX runtimes, ROS and DDS.
-const GUI_ONNX_ROS: &[&str] = &[
-    "egui",
+/// egui's own crates: widgets may use them, the core may not.
+const EGUI: &[&str] = &["egui", "epaint", "emath", "ecolor"];
+
+/// Crate-name prefixes neither the core nor widgets may pull in: application shells,
+/// rendering, windowing, input devices, cameras, physics, ONNX runtimes, ROS and DDS.
+const BACKENDS: &[&str] = &[
     "eframe",
-    "epaint",
-    "emath",
-    "ecolor",
     "wgpu",
     "winit",
     "glow",
     "glutin",
     "gilrs",
     "nokhwa",
+    "rapier",
     "ort",
     "onnx",
     "tract",
@@ -34,30 +34,12 @@ const GUI_ONNX_ROS: &[&str] = &[
     "r2r",
     "rclrs",
     "cyclonedds",
-    "rapier",
 ];
 
-/// What widgets may not pull in: everything above except egui's own crates.
-const WIDGETS_FORBIDDEN: &[&str] = &[
-    "eframe",
-    "wgpu",
-    "winit",
-    "glow",
-    "glutin",
-    "gilrs",
-    "nokhwa",
-    "ort",
-    "onnx",
-    "tract",
-    "openvino",
-    "ros2",
-    "rustdds",
-    "roslibrust",
-    "r2r",
-    "rclrs",
-    "cyclonedds",
-    "rapier",
-];
+/// What the core may not pull in: no GUI, no ONNX, no ROS.
+fn core_forbidden() -> Vec<&'static str> {
+    EGUI.iter().chain(BACKENDS).copied().collect()
+}
 
 /// The resolved dependency graph: package id → (name, normal/build dependency ids).
 struct Graph {
@@ -195,7 +177,7 @@ fn core_depends_on_no_gui_onnx_or_ros_crate() {
             "walk missed {expected}: {reachable:?}"
         );
     }
-    let violations = graph.violations("srt-core", GUI_ONNX_ROS, &[]);
+    let violations = graph.violations("srt-core", &core_forbidden(), &[]);
     assert!(violations.is_empty(), "{}", violations.join("\n"));
 }
 
@@ -203,9 +185,10 @@ fn core_depends_on_no_gui_onnx_or_ros_crate() {
 fn every_crate_with_a_rule_keeps_it() {
     // (crate, forbidden prefixes, workspace crates it may use). Crates that do not exist
     // yet are skipped; the core always exists, so at least one rule always applies.
+    let core = core_forbidden();
     let rules: &[(&str, &[&str], &[&str])] = &[
-        ("srt-core", GUI_ONNX_ROS, &[]),
-        ("srt-widgets", WIDGETS_FORBIDDEN, &["srt-core"]),
+        ("srt-core", &core, &[]),
+        ("srt-widgets", BACKENDS, &["srt-core"]),
     ];
     let graph = Graph::from_metadata(&metadata());
     let mut applied = 0;
@@ -251,7 +234,7 @@ fn the_checker_catches_a_forbidden_edge() {
         ]}
     });
     let graph = Graph::from_metadata(&meta);
-    let v = graph.violations("srt-core", GUI_ONNX_ROS, &[]);
+    let v = graph.violations("srt-core", &core_forbidden(), &[]);
     assert!(v.iter().any(|s| s.contains("`egui-kit`")), "{v:?}");
     assert!(
         v.iter()

@@ -8,7 +8,7 @@ use std::sync::Arc;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{UnitQuaternion, Vector3};
-use srt_core::backend::{ArmState, OperatingState, RobotState};
+use srt_core::backend::{ArmState, RobotState};
 use srt_core::camera::CameraId;
 use srt_core::execution::{ChunkExecutor, ExecutionMode, TimedChunk};
 use srt_core::frames::{ArmId, ArmTarget, Bimanual, BimanualTarget, Pose, pose_from_parts};
@@ -67,17 +67,7 @@ fn full_ensemble() -> (ChunkExecutor, Timestamp) {
 }
 
 fn robot(at: Timestamp, measured: &BimanualTarget) -> RobotState {
-    let arm = |t: &ArmTarget| ArmState {
-        measured_camera_from_tool: t.camera_from_tool,
-        measured_jaw_rad: t.jaw_rad,
-        setpoint_camera_from_tool: None,
-        operating_state: OperatingState::Enabled,
-        is_homed: true,
-        is_busy: false,
-        measured_at: at,
-        errors: vec![],
-        warnings: vec![],
-    };
+    let arm = |t: &ArmTarget| ArmState::ready(t.camera_from_tool, t.jaw_rad, at);
     RobotState {
         arms: Bimanual::new(arm(&measured.psm1), arm(&measured.psm2)),
         received_at: at,

@@ -50,6 +50,25 @@ pub struct ArmState {
 }
 
 impl ArmState {
+    /// An enabled, homed, idle arm with no errors, measured at the given pose and jaw.
+    pub fn ready(
+        measured_camera_from_tool: Pose,
+        measured_jaw_rad: f64,
+        measured_at: Timestamp,
+    ) -> Self {
+        Self {
+            measured_camera_from_tool,
+            measured_jaw_rad,
+            setpoint_camera_from_tool: None,
+            operating_state: OperatingState::Enabled,
+            is_homed: true,
+            is_busy: false,
+            measured_at,
+            errors: vec![],
+            warnings: vec![],
+        }
+    }
+
     /// Whether the arm accepts motion commands: enabled, homed, not busy, no error.
     pub fn is_ready(&self) -> bool {
         self.operating_state == OperatingState::Enabled

@@ -18,17 +18,7 @@ fn home_pose(arm: ArmId) -> Pose {
 }
 
 fn arm_state(arm: ArmId, at: Timestamp) -> ArmState {
-    ArmState {
-        measured_camera_from_tool: home_pose(arm),
-        measured_jaw_rad: 0.2,
-        setpoint_camera_from_tool: None,
-        operating_state: OperatingState::Enabled,
-        is_homed: true,
-        is_busy: false,
-        measured_at: at,
-        errors: vec![],
-        warnings: vec![],
-    }
+    ArmState::ready(home_pose(arm), 0.2, at)
 }
 
 fn policy() -> PolicyInfo {
