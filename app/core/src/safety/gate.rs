@@ -111,6 +111,8 @@ pub struct SafetyGate {
     running_since: Option<Timestamp>,
     /// The last target sent in this Running episode (the step limits' reference).
     last_sent: Option<BimanualTarget>,
+    /// When `last_sent` was sent.
+    last_sent_at: Option<Timestamp>,
     jaw_clipping: Bimanual<bool>,
     events: Vec<SafetyEvent>,
 }
@@ -137,6 +139,7 @@ impl SafetyGate {
             release_seen: true,
             running_since: None,
             last_sent: None,
+            last_sent_at: None,
             jaw_clipping: Bimanual::default(),
             events: Vec::with_capacity(64),
         })
@@ -190,6 +193,7 @@ impl SafetyGate {
         if to != GateState::Running {
             self.running_since = None;
             self.last_sent = None;
+            self.last_sent_at = None;
             self.jaw_clipping = Bimanual::default();
         }
     }
@@ -215,14 +219,26 @@ impl SafetyGate {
                     held,
                     sampled_at,
                 });
+        let now = input.now;
         for sample in input.deadman.iter().copied().chain(operator_present) {
+            // Refused, not kept: stored, a sample stamped ahead of the clock would count as a
+            // fresh press once the clock caught up, hiding any release sent in between.
+            if sample.sampled_at.seconds_since(now) > FUTURE_TOLERANCE_S {
+                continue;
+            }
             let slot = &mut self.deadman_last[source_index(sample.source)];
-            // Newest sample wins, whatever order the channel delivered them in.
-            if slot.is_none_or(|(_, at)| sample.sampled_at >= at) {
+            // Newest sample wins, whatever order the channel delivered them in; on a tie,
+            // "released" wins.
+            let replaces = match *slot {
+                None => true,
+                Some((held, at)) => {
+                    sample.sampled_at > at || (sample.sampled_at == at && held && !sample.held)
+                }
+            };
+            if replaces {
                 *slot = Some((sample.held, sample.sampled_at));
             }
         }
-        let now = input.now;
         let held = self
             .config
             .deadman_sources
@@ -464,6 +480,7 @@ impl SafetyGate {
                     self.set_state(now, GateState::Running);
                     self.running_since = Some(now);
                     self.last_sent = None;
+                    self.last_sent_at = None;
                     self.release_seen = false;
                     self.log(now, EventKind::Resumed);
                     reset_execution = true;
@@ -520,7 +537,8 @@ impl SafetyGate {
             .candidate
             .filter(|c| c.oldest_observed_at >= running_since);
         let Some(candidate) = candidate else {
-            let waited_s = now.seconds_since(running_since);
+            // Measured from the last target sent (or the resume), not from the resume alone.
+            let waited_s = now.seconds_since(self.last_sent_at.unwrap_or(running_since));
             if waited_s > self.config.max_chunk_age_s {
                 return self.enter_holding(input, HoldReason::NoFreshChunk { waited_s });
             }
@@ -566,6 +584,7 @@ impl SafetyGate {
             target.get_mut(arm).jaw_rad = clipped;
         }
 
+        // Hard checks for both arms before any soft one, so a hold never masks a fault.
         let reference = self
             .last_sent
             .or_else(|| Self::measured_target(Some(robot)));
@@ -619,7 +638,9 @@ impl SafetyGate {
                     }
                 }
             }
-            let p = t.camera_from_tool.translation.vector;
+        }
+        for arm in ArmId::ALL {
+            let p = target.get(arm).camera_from_tool.translation.vector;
             if !self.config.workspace.contains(&p.into()) {
                 return self.enter_holding(
                     input,
@@ -632,6 +653,7 @@ impl SafetyGate {
         }
 
         self.last_sent = Some(target);
+        self.last_sent_at = Some(now);
         GateCommand::Servo(target)
     }
 }

@@ -917,3 +917,86 @@ fn invalid_config_is_refused() {
     .unwrap_err();
     assert_eq!(err.field, "deadman_timeout_s");
 }
+
+#[test]
+fn a_tie_between_held_and_released_samples_is_a_release() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.deadman = None;
+    let now = f.now().add_secs_f64(TICK_S);
+    let samples = [
+        DeadmanSample {
+            source: DeadmanSource::Keyboard,
+            held: false,
+            sampled_at: now,
+        },
+        DeadmanSample {
+            source: DeadmanSource::Keyboard,
+            held: true,
+            sampled_at: now,
+        },
+    ];
+    f.robot.received_at = now;
+    let out = f.gate.tick(&TickInput {
+        now,
+        robot: Some(&f.robot),
+        deadman: &samples,
+        camera_frames: &f.frames,
+        candidate: None,
+        policy_error: None,
+        requests: &[],
+    });
+    assert!(is_hold(&out), "{out:?}");
+}
+
+#[test]
+fn a_hold_never_masks_a_fault_on_the_other_arm() {
+    let config = SafetyConfig {
+        workspace: Workspace::Box {
+            min_m: [-0.1, -0.1, 0.02],
+            max_m: [0.0305, 0.1, 0.25],
+        },
+        ..SafetyConfig::default()
+    };
+    let mut f = Fixture::running(config);
+    // psm1 steps just outside the workspace (a hold), psm2 is 20 mm off (a fault).
+    f.fresh_candidate(0.0005);
+    if let Some(c) = f.candidate.as_mut() {
+        c.target.psm2.camera_from_tool.translation.vector.y += 0.02;
+    }
+    let out = f.tick();
+    assert_eq!(out.state, GateState::Fault);
+    assert!(matches!(
+        f.fault(),
+        Some(FaultReason::TargetFarFromMeasured {
+            arm: ArmId::Psm2,
+            ..
+        })
+    ));
+}
+
+#[test]
+fn a_gap_in_targets_holds_only_after_the_chunk_age_limit() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    // Stream for 1 s.
+    for _ in 0..100 {
+        f.fresh_candidate(0.0);
+        assert!(matches!(f.tick().command, GateCommand::Servo(_)));
+    }
+    // Then chunk execution has nothing for a while (e.g. a chunk ran out): no motion, but
+    // no hold until 500 ms have passed since the last target.
+    f.candidate = None;
+    let outs = f.ticks(60);
+    let first_hold = outs.iter().position(is_hold).expect("holds eventually");
+    assert_eq!(
+        first_hold, 50,
+        "waited from the last target sent, not from the resume"
+    );
+    assert!(
+        outs[..first_hold]
+            .iter()
+            .all(|o| o.command == GateCommand::None)
+    );
+    assert!(
+        matches!(f.hold_reason(), Some(HoldReason::NoFreshChunk { waited_s }) if waited_s > 0.5 && waited_s < 0.52)
+    );
+}
