@@ -2,9 +2,10 @@
 //!
 //! `tests/crosscheck/make_vectors.py` computes, with numpy and straight from
 //! `shared/spec/action-representations.md`, the three action representations, Gram–Schmidt 6D
-//! decoding, normalisation statistics and ACT temporal ensembling for seeded random cases, and
-//! writes them to `tests/crosscheck/vectors.json`. Each test here runs `srt-core` on the same
-//! inputs and requires agreement to 1e-9.
+//! decoding, normalisation statistics and ACT temporal ensembling for seeded random cases, plus
+//! whole chunk-execution scenarios over time (ensembling and receding horizon, replayed tick by
+//! tick), and writes them to `tests/crosscheck/vectors.json`. Each test here runs `srt-core` on
+//! the same inputs and requires agreement to 1e-9.
 //!
 //! Set `SRT_CROSSCHECK_VECTORS` to read another vectors file (e.g. a deliberately perturbed
 //! copy, to see the tests fail).
@@ -19,16 +20,19 @@
 )]
 
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use serde::Deserialize;
 use srt_core::execution::ensemble::{DEFAULT_ENSEMBLE_K, ensemble_arm};
+use srt_core::execution::{ChunkExecutor, ExecutionMode, TimedChunk};
 use srt_core::frames::{ArmId, ArmTarget, Bimanual, BimanualTarget, Pose, pose_from_parts};
 use srt_core::normalization::{ActionStats, DEFAULT_STD_FLOOR};
 use srt_core::representation::{
     ACTION_DIM, ActionRepresentation, ActionVector, decode_chunk, encode_chunk,
 };
 use srt_core::rotation6d::{self, Rotation6dError};
+use srt_core::time::Timestamp;
 
 /// Agreement required between Rust and Python.
 const TOL: f64 = 1e-9;
@@ -43,6 +47,7 @@ struct Vectors {
     rotation6d: Vec<Rotation6dCase>,
     normalization: Vec<NormalizationCase>,
     ensemble: Vec<EnsembleCase>,
+    execution: Vec<ExecutionCase>,
 }
 
 /// A pose as Python wrote it: the rotation both as a matrix (rows) and as a quaternion.
@@ -130,6 +135,31 @@ struct EnsembleCase {
     predictions: Vec<PredictionJson>,
     sign_flips: usize,
     expected: ExpectedJson,
+}
+
+/// One chunk of an execution scenario: when it was observed and pushed, and its targets.
+#[derive(Deserialize)]
+struct ExecutionChunkJson {
+    observed_at_ns: u64,
+    pushed_at_ns: u64,
+    /// Pushed just before this servo tick (the first tick at or after `pushed_at_ns`).
+    push_before_tick: usize,
+    targets: Vec<Bimanual<PredictionJson>>,
+}
+
+/// A run of servo ticks with chunks pushed in between, and Python's target for every tick.
+#[derive(Deserialize)]
+struct ExecutionCase {
+    name: String,
+    mode: ExecutionMode,
+    step_s: f64,
+    servo_period_ns: u64,
+    first_tick_ns: u64,
+    ticks: usize,
+    /// In push order.
+    chunks: Vec<ExecutionChunkJson>,
+    /// One per tick; `None` where no chunk gives a target.
+    expected: Vec<Option<Bimanual<ExpectedJson>>>,
 }
 
 fn load() -> Vectors {
@@ -525,4 +555,140 @@ fn temporal_ensembling_matches_python() {
     );
     assert!(ks.iter().any(|k| *k >= 0.5), "no case with a large k");
     report.finish(vectors.ensemble.len(), 3);
+}
+
+/// The chunk as the executor gets it; `sequence` is its index in push order.
+fn timed_chunk(chunk: &ExecutionChunkJson, sequence: usize, step_s: f64) -> TimedChunk {
+    let targets: Arc<[BimanualTarget]> = chunk
+        .targets
+        .iter()
+        .map(|element| {
+            element.as_ref().map(|_, p| {
+                ArmTarget::new(
+                    pose_from_parts(Vector3::from(p.position), quaternion(&p.quaternion_wxyz)),
+                    p.jaw,
+                )
+            })
+        })
+        .collect();
+    let observed_at = Timestamp::from_nanos(chunk.observed_at_ns);
+    TimedChunk {
+        targets,
+        observed_at,
+        anchor_measured_at: observed_at,
+        inferred_at: Timestamp::from_nanos(chunk.pushed_at_ns),
+        step_s,
+        sequence: sequence as u64,
+    }
+}
+
+#[test]
+fn chunk_execution_over_time_matches_python() {
+    let vectors = load();
+    let mut report = Report::new("execution");
+    let (mut with_target, mut without_target) = (0usize, 0usize);
+    for case in &vectors.execution {
+        let name = case.name.as_str();
+        assert_eq!(
+            case.expected.len(),
+            case.ticks,
+            "{name}: one expected value per tick"
+        );
+        assert!(case.servo_period_ns > 0, "{name}: servo period");
+        let mut executor = ChunkExecutor::new(case.mode)
+            .unwrap_or_else(|e| panic!("{name}: mode {:?} refused: {e}", case.mode));
+        let mut pending = case.chunks.iter().enumerate().peekable();
+        let (mut case_with, mut case_without) = (0usize, 0usize);
+        for (tick, want) in case.expected.iter().enumerate() {
+            let now_ns = case.first_tick_ns + tick as u64 * case.servo_period_ns;
+            while let Some((sequence, chunk)) = pending.next_if(|(_, c)| c.push_before_tick <= tick)
+            {
+                // The schedule must be what it says: pushed before the first tick at or after
+                // its push time, and never pushed before it was observed.
+                assert_eq!(
+                    chunk.push_before_tick, tick,
+                    "{name}: chunk {sequence} push order"
+                );
+                assert!(
+                    chunk.observed_at_ns <= chunk.pushed_at_ns && chunk.pushed_at_ns <= now_ns,
+                    "{name}: chunk {sequence} pushed too early"
+                );
+                assert!(
+                    tick == 0 || chunk.pushed_at_ns > now_ns - case.servo_period_ns,
+                    "{name}: chunk {sequence} pushed too late"
+                );
+                if let Err(e) = executor.push(timed_chunk(chunk, sequence, case.step_s)) {
+                    report.fail(format!(
+                        "{name}: chunk {sequence} refused before tick {tick}: {e}"
+                    ));
+                }
+            }
+            let got = executor.target_at(Timestamp::from_nanos(now_ns));
+            let what = || format!("{name} tick {tick} (t = {now_ns} ns)");
+            match (got, want) {
+                (None, None) => {
+                    report.compared += 1;
+                    case_without += 1;
+                }
+                (Some(got), Some(want)) => {
+                    case_with += 1;
+                    for arm in ArmId::ALL {
+                        let (g, w) = (got.target.get(arm), want.get(arm));
+                        let what = || format!("{} {}", what(), arm.key());
+                        let p = g.camera_from_tool.translation.vector;
+                        report.slice(
+                            &|| format!("{} position", what()),
+                            p.as_slice(),
+                            &w.position,
+                        );
+                        let m = *g.camera_from_tool.rotation.to_rotation_matrix().matrix();
+                        report.matrix(&what, &m, &w.rotation);
+                        report.close(&|| format!("{} jaw", what()), g.jaw_rad, w.jaw);
+                    }
+                }
+                (Some(_), None) => {
+                    report.compared += 1;
+                    report.fail(format!("{}: rust gives a target, python none", what()));
+                }
+                (None, Some(_)) => {
+                    report.compared += 1;
+                    report.fail(format!("{}: python gives a target, rust none", what()));
+                }
+            }
+        }
+        assert!(
+            pending.next().is_none(),
+            "{name}: chunks scheduled after the last tick"
+        );
+        println!(
+            "execution {name}: {} chunks, {} ticks ({case_with} with a target, {case_without} without)",
+            case.chunks.len(),
+            case.ticks
+        );
+        with_target += case_with;
+        without_target += case_without;
+    }
+    // Enough of each kind that the test cannot pass on an empty or truncated file.
+    assert!(
+        with_target >= 1000,
+        "only {with_target} ticks with a target compared"
+    );
+    assert!(
+        without_target >= 100,
+        "only {without_target} ticks without a target compared"
+    );
+    let modes: Vec<ExecutionMode> = vectors.execution.iter().map(|c| c.mode).collect();
+    for k in [0.01, 0.5] {
+        assert!(
+            modes.contains(&ExecutionMode::TemporalEnsembling { k }),
+            "no ensembling scenario with k = {k}"
+        );
+    }
+    for execute_steps in [2, 5] {
+        assert!(
+            modes.contains(&ExecutionMode::RecedingHorizon { execute_steps }),
+            "no receding-horizon scenario with n = {execute_steps}"
+        );
+    }
+    report.finish(vectors.execution.len(), 6);
 }

@@ -14,7 +14,14 @@ Conventions in the JSON:
 - a 20-number action is per arm [x, y, z, r11, r21, r31, r12, r22, r32, jaw], psm1 then
   psm2 (the first two COLUMNS of the rotation matrix);
 - JSON has no NaN or infinity: in the 6D cases a non-finite number is the string "nan",
-  "inf" or "-inf".
+  "inf" or "-inf";
+- in "execution" (chunk execution over time) every time is an integer number of
+  nanoseconds (`*_ns`), the policy step `step_s` is in seconds, "mode" is written as in a
+  config file ({"mode": "temporal_ensembling", "k": ...} or {"mode": "receding_horizon",
+  "execute_steps": ...}), a chunk target is per arm {position, quaternion_wxyz, jaw}, and
+  "expected" holds one entry per servo tick: null (no target) or per arm {position,
+  rotation, jaw}. A chunk is pushed just before tick `push_before_tick`, the first servo
+  tick at or after its `pushed_at_ns`.
 
 Each family draws from its own seeded generator, so adding cases to one family leaves the
 others unchanged.
@@ -26,6 +33,7 @@ import argparse
 import json
 import math
 import sys
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -313,6 +321,429 @@ def ensemble_cases() -> list[dict]:
     return cases
 
 
+# --- family 5: chunk execution over time ---------------------------------------------------
+#
+# Written from this definition (the spec's "Executing a chunk", made precise), not from
+# srt-core's code. Policy step D; chunk q observed at t_q; t_0 = the first pushed chunk's t_q.
+# - Ensembling with k: chunk q's element j predicts grid step g_q + j, g_q = round((t_q-t_0)/D).
+#   E(s) = average of every pushed chunk's prediction for s, oldest chunk first, weights
+#   exp(-k i) with i = 0 the oldest contributing chunk; positions and jaws by weighted mean,
+#   rotations by the weighted sum of quaternions sign-aligned to the oldest one, normalised.
+#   At servo time tau: u = (tau-t_0)/D, s0 = floor(u), alpha = u-s0; the target interpolates
+#   E(s0) and E(s0+1) (lerp, slerp along the shorter arc); E(s0) alone if alpha = 0 or no chunk
+#   predicts s0+1; nothing if no chunk predicts s0.
+# - Receding horizon with n: the executing chunk is the oldest not yet handed over; only the
+#   newest later push is kept as pending; it takes over at the first tick where
+#   (tau-t_exec)/D >= n. Target: the executing chunk at v = (tau-t_exec)/D, interpolated
+#   between elements floor(v) and floor(v)+1; its last element on the last step; nothing after.
+# Times are integer nanoseconds and every timing decision (grid step, floor, alpha, handover)
+# is an exact rational, so "at exactly n steps" means exactly that. Where an exact tie would
+# make the answer hinge on float rounding (a tick exactly at the end of coverage, where a
+# float u a hair below the integer would still give the previous step), the generator
+# refuses the scenario; handovers exactly at n steps, on the other hand, are kept on purpose.
+
+SERVO_PERIOD_NS = 10_000_000
+NS_PER_S = 10**9
+# Distance that a non-integer fractional step must keep from the nearest integer, so that a
+# correct float implementation cannot round it onto the other side.
+MIN_OFF_INTEGER = 5e-9
+
+
+def frac_s(ns: int) -> Fraction:
+    return Fraction(ns, NS_PER_S)
+
+
+def unit(q: np.ndarray) -> np.ndarray:
+    return q / np.linalg.norm(q)
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, alpha: float, shortest: bool = True) -> np.ndarray:
+    """Spherical interpolation of unit quaternions, along the shorter arc if `shortest`."""
+    d = float(q0 @ q1)
+    if shortest and d < 0:
+        q1, d = -q1, -d
+    d = min(1.0, max(-1.0, d))
+    theta = math.acos(d)
+    if theta < 1e-9:
+        return unit(q0 + alpha * (q1 - q0))
+    return unit((math.sin((1 - alpha) * theta) * q0 + math.sin(alpha * theta) * q1) / math.sin(theta))
+
+
+def blend(a: dict, b: dict, alpha: float, v: "Variant") -> dict:
+    """Per arm: linear position and jaw, slerp rotation; alpha 0 gives a, 1 gives b."""
+    if v is DEFINITION:
+        # Far from antipodal, where the shorter arc is ambiguous. (A deliberately wrong
+        # variant may produce anything, so only the definition is held to this.)
+        assert all(abs(a[arm]["q"] @ b[arm]["q"]) > 0.3 for arm in ARMS), "nearly antipodal targets"
+    return {
+        arm: {
+            "p": a[arm]["p"] + alpha * (b[arm]["p"] - a[arm]["p"]),
+            "q": slerp(a[arm]["q"], b[arm]["q"], alpha, shortest=not v.long_arc),
+            "jaw": a[arm]["jaw"] + alpha * (b[arm]["jaw"] - a[arm]["jaw"]),
+        }
+        for arm in ARMS
+    }
+
+
+class Variant:
+    """The definition, or one deliberate mistake (to prove that the vectors catch it)."""
+
+    def __init__(self, **wrong):
+        self.newest_first = wrong.pop("newest_first", False)  # weights i = 0 the NEWEST
+        self.no_align = wrong.pop("no_align", False)  # sum quaternions without sign alignment
+        self.no_interp = wrong.pop("no_interp", False)  # hold E(s0) between steps
+        self.long_arc = wrong.pop("long_arc", False)  # slerp without the shortest-arc flip
+        self.fifo_pending = wrong.pop("fifo_pending", False)  # keep the OLDEST pending chunk
+        self.strict_handover = wrong.pop("strict_handover", False)  # hand over at > n, not >= n
+        self.own_clock = wrong.pop("own_clock", False)  # each chunk on its own (unrounded) time
+        assert not wrong, wrong
+
+
+DEFINITION = Variant()
+
+
+def ensembled_step(pushed: list[dict], s: int, k: float, v: Variant) -> dict | None:
+    """E(s): every pushed chunk's prediction for grid step s, oldest chunk first."""
+    preds = [c["targets"][s - c["grid"]] for c in pushed if 0 <= s - c["grid"] < len(c["targets"])]
+    if not preds:
+        return None
+    w = np.exp(-k * np.arange(len(preds)))
+    if v.newest_first:
+        w = w[::-1]
+    out = {}
+    for arm in ARMS:
+        ref = preds[0][arm]["q"]
+        qsum = np.zeros(4)
+        for wi, p in zip(w, preds):
+            q = p[arm]["q"]
+            if v is DEFINITION:
+                assert abs(q @ ref) > 0.3, "a prediction near the hemisphere boundary of the oldest one"
+            qsum += wi * (-q if (q @ ref < 0 and not v.no_align) else q)
+        out[arm] = {
+            "p": sum(wi * p[arm]["p"] for wi, p in zip(w, preds)) / w.sum(),
+            "q": unit(qsum),
+            "jaw": float(sum(wi * p[arm]["jaw"] for wi, p in zip(w, preds)) / w.sum()),
+        }
+    return out
+
+
+def split(x: Fraction) -> tuple[int, Fraction]:
+    whole = math.floor(x)
+    return whole, x - whole
+
+
+def check_off_integer(x: Fraction, what: str) -> None:
+    _, f = split(x)
+    if f != 0:
+        assert min(f, 1 - f) > MIN_OFF_INTEGER, f"{what}: {float(x)!r} is too close to an integer"
+
+
+def run_ensembling(sc: dict, k: float, v: Variant, stats: dict | None = None) -> list:
+    step, chunks = sc["step"], sc["chunks"]
+    pushed: list[dict] = []
+    out = []
+    cursor = 0
+    for tick in range(sc["ticks"]):
+        while cursor < len(chunks) and chunks[cursor]["push_before_tick"] == tick:
+            pushed.append(chunks[cursor])
+            cursor += 1
+        tau = frac_s(sc["first_tick_ns"] + tick * SERVO_PERIOD_NS)
+        if not pushed:
+            out.append(None)
+            continue
+        t0 = frac_s(pushed[0]["observed_at_ns"])
+        u = (tau - t0) / step
+        assert u >= 0, "a chunk is never pushed before it was observed"
+        if v.own_clock:
+            # Wrong on purpose: sample each chunk at its own fractional time, then average.
+            samples = []
+            for c in pushed:
+                j = (tau - frac_s(c["observed_at_ns"])) / step
+                j0, a = split(j)
+                if 0 <= j0 < len(c["targets"]):
+                    e = c["targets"][j0]
+                    if a and j0 + 1 < len(c["targets"]):
+                        e = blend(e, c["targets"][j0 + 1], float(a), v)
+                    samples.append(e)
+            fake = [{"grid": 0, "targets": [s]} for s in samples]
+            out.append(ensembled_step(fake, 0, k, v))
+            continue
+        s0, alpha = split(u)
+        check_off_integer(u, f"{sc['name']} tick {tick}")
+        e0 = ensembled_step(pushed, s0, k, v)
+        e1 = ensembled_step(pushed, s0 + 1, k, v)
+        if alpha == 0 and s0 >= 1:
+            # A float u may land just below s0: only safe where that gives the same answer.
+            before = ensembled_step(pushed, s0 - 1, k, v)
+            assert (before is None) == (e0 is None), f"{sc['name']} tick {tick}: coverage edge on a tick"
+        if e0 is None:
+            out.append(None)
+        elif alpha == 0 or e1 is None or v.no_interp:
+            out.append(e0)
+        else:
+            out.append(blend(e0, e1, float(alpha), v))
+        if stats is not None and e0 is not None:
+            n = sum(1 for c in pushed if 0 <= s0 - c["grid"] < len(c["targets"]))
+            stats["max_contributing"] = max(stats.get("max_contributing", 0), n)
+            stats["interpolated_ticks"] = stats.get("interpolated_ticks", 0) + (alpha != 0 and e1 is not None)
+    assert cursor == len(chunks)
+    return out
+
+
+def run_receding(sc: dict, n: int, v: Variant, stats: dict | None = None) -> list:
+    step, chunks = sc["step"], sc["chunks"]
+    executing = pending = None
+    out = []
+    cursor = 0
+    for tick in range(sc["ticks"]):
+        while cursor < len(chunks) and chunks[cursor]["push_before_tick"] == tick:
+            c = chunks[cursor]
+            cursor += 1
+            if executing is None:
+                executing = c
+            elif pending is None or not v.fifo_pending:
+                pending = c
+        tau = frac_s(sc["first_tick_ns"] + tick * SERVO_PERIOD_NS)
+        if executing is not None and pending is not None:
+            ran = (tau - frac_s(executing["observed_at_ns"])) / step
+            check_off_integer(ran, f"{sc['name']} tick {tick} handover")
+            if ran > n if v.strict_handover else ran >= n:
+                if stats is not None:
+                    stats["handovers"] = stats.get("handovers", 0) + 1
+                    stats["handovers_exactly_at_n"] = stats.get("handovers_exactly_at_n", 0) + (ran == n)
+                executing, pending = pending, None
+        if executing is None:
+            out.append(None)
+            continue
+        targets = executing["targets"]
+        vv = (tau - frac_s(executing["observed_at_ns"])) / step
+        check_off_integer(vv, f"{sc['name']} tick {tick}")
+        j0, alpha = split(vv)
+        assert j0 >= 0
+        last = len(targets) - 1
+        # Exactly at the end of a chunk a float v may land just below it (the last element).
+        assert not (alpha == 0 and j0 == last + 1), f"{sc['name']} tick {tick}: chunk end on a tick"
+        if j0 > last:
+            out.append(None)
+        elif j0 == last or alpha == 0 or v.no_interp:
+            out.append(targets[j0])
+        else:
+            out.append(blend(targets[j0], targets[j0 + 1], float(alpha), v))
+    assert cursor == len(chunks)
+    return out
+
+
+def run_execution(sc: dict, v: Variant = DEFINITION, stats: dict | None = None) -> list:
+    mode = sc["mode"]
+    if mode["mode"] == "temporal_ensembling":
+        return run_ensembling(sc, mode["k"], v, stats)
+    return run_receding(sc, mode["execute_steps"], v, stats)
+
+
+def max_difference(a: list, b: list) -> float:
+    """Largest difference between two target streams (inf where only one has a target)."""
+    worst = 0.0
+    for x, y in zip(a, b, strict=True):
+        if (x is None) != (y is None):
+            return math.inf
+        if x is None:
+            continue
+        for arm in ARMS:
+            worst = max(
+                worst,
+                float(np.abs(x[arm]["p"] - y[arm]["p"]).max()),
+                float(np.abs(quat_to_matrix(x[arm]["q"]) - quat_to_matrix(y[arm]["q"])).max()),
+                abs(x[arm]["jaw"] - y[arm]["jaw"]),
+            )
+    return worst
+
+
+def smooth_trajectory(rng: np.random.Generator):
+    """Per arm, a smooth pose and jaw as functions of time (sums of slow sinusoids)."""
+    arms = {}
+    for arm in ARMS:
+        centre, r0 = rng.uniform(-0.1, 0.1, 3), random_rotation(rng)
+        # Three sinusoids each: amplitudes (one row per sinusoid), frequencies (Hz), phases.
+        pos = (rng.uniform(-0.03, 0.03, (3, 3)), rng.uniform(0.2, 1.0, 3), rng.uniform(0, 2 * math.pi, 3))
+        rot = (rng.uniform(-0.5, 0.5, (3, 3)), rng.uniform(0.2, 0.8, 3), rng.uniform(0, 2 * math.pi, 3))
+        jaw = (rng.uniform(0.1, 0.6), rng.uniform(0.2, 0.6), rng.uniform(0.3, 1.0), rng.uniform(0, 6))
+
+        def at(t, centre=centre, r0=r0, pos=pos, rot=rot, jaw=jaw):
+            p = centre + pos[0].T @ np.sin(2 * math.pi * pos[1] * t + pos[2])
+            w = rot[0].T @ np.sin(2 * math.pi * rot[1] * t + rot[2])
+            r = r0 @ axis_angle(w, np.linalg.norm(w)) if np.linalg.norm(w) > 1e-12 else r0
+            g = float(np.clip(jaw[0] + jaw[1] * math.sin(2 * math.pi * jaw[2] * t + jaw[3]), JAW_MIN, JAW_MAX))
+            return p, r, g
+
+        arms[arm] = at
+    return arms
+
+
+def make_scenario(rng: np.random.Generator, cfg: dict) -> dict:
+    """Chunks observed once per policy step (some skipped), with jitter and inference latency."""
+    step = cfg["step"]
+    step_ns = step * NS_PER_S
+    trajectory = smooth_trajectory(rng)
+    skip, skip_p = cfg.get("skip", ()), cfg.get("skip_p", 0.0)
+    slots = [q for q in range(cfg["slots"]) if q not in skip and rng.random() >= skip_p]
+    chunks = []
+    last_push = 0
+    t0 = None
+    for q in slots:
+        jitter = int(rng.integers(-cfg["jitter_ns"], cfg["jitter_ns"] + 1)) if cfg["jitter_ns"] else 0
+        observed = cfg["origin_ns"] + round(q * step_ns) + jitter
+        if t0 is None:
+            t0 = observed
+        lo, hi = cfg["latency_ns"]
+        quantum = cfg.get("latency_quantum", 1)
+        latency = int(rng.integers(lo // quantum, hi // quantum + 1)) * quantum
+        pushed = max(observed + latency, last_push)
+        last_push = pushed
+        grid_exact = (frac_s(observed) - frac_s(t0)) / step
+        grid = round(grid_exact)
+        assert abs(grid_exact - grid) < Fraction(2, 5), "jitter must not make the grid step ambiguous"
+        # Per chunk and arm: position offset, position drift over the chunk, rotation offset,
+        # jaw offset; so that overlapping chunks disagree and the weights matter.
+        bias = {
+            a: (rng.normal(0, 0.002, 3), rng.normal(0, 0.004, 3), rng.normal(0, 0.06, 3), rng.normal(0, 0.03))
+            for a in ARMS
+        }
+        targets = []
+        negated = 0
+        for j in range(cfg["C"]):
+            t_abs = float(frac_s(t0) + (grid + j) * step)
+            element = {}
+            for arm in ARMS:
+                p, r, jaw = trajectory[arm](t_abs)
+                b_p, drift_p, b_r, b_jaw = bias[arm]
+                grow = j / cfg["C"]
+                p = p + b_p + grow * drift_p + rng.normal(0, 0.0005, 3)
+                r = r @ axis_angle(b_r + rng.normal(0, 0.02, 3), np.linalg.norm(b_r) + 0.03 * grow)
+                quat = matrix_to_quat(r)
+                if rng.random() < cfg["negate_p"]:
+                    quat = -quat
+                    negated += 1
+                jaw = float(np.clip(jaw + b_jaw + rng.normal(0, 0.01), JAW_MIN, JAW_MAX))
+                element[arm] = {"p": p, "q": quat, "jaw": jaw}
+            targets.append(element)
+        chunks.append(
+            {"observed_at_ns": observed, "pushed_at_ns": pushed, "grid": grid, "targets": targets, "negated": negated}
+        )
+    for c in chunks:
+        # Pushed just before the first servo tick at or after its push time.
+        c["push_before_tick"] = max(0, -(-(c["pushed_at_ns"] - cfg["first_tick_ns"]) // SERVO_PERIOD_NS))
+        assert c["push_before_tick"] < cfg["ticks"], "every chunk is pushed within the run"
+    return {**cfg, "chunks": chunks}
+
+
+EXECUTION_TABLE = [
+    # Temporal ensembling.
+    dict(name="ensemble_k0.01_10Hz_C20_on_ticks", mode={"mode": "temporal_ensembling", "k": 0.01},
+         step=Fraction(1, 10), C=20, slots=14, origin_ns=50_000_000, jitter_ns=0, latency_ns=(0, 0),
+         first_tick_ns=0, ticks=190, negate_p=0.3,
+         about="chunks observed exactly on servo ticks and pushed at once: grid points fall on ticks"),
+    dict(name="ensemble_k0.01_30Hz_C100_jitter_skips", mode={"mode": "temporal_ensembling", "k": 0.01},
+         step=Fraction(1, 30), C=100, slots=7, origin_ns=23_712_345, jitter_ns=3_000_000,
+         latency_ns=(5_000_000, 25_000_000), skip_p=0.15, first_tick_ns=0, ticks=40, negate_p=0.3,
+         about="ACT's 100-step chunks at 30 Hz, observation jitter, inference latency, skipped queries"),
+    dict(name="ensemble_k0.5_10Hz_C5_gap_and_end", mode={"mode": "temporal_ensembling", "k": 0.5},
+         step=Fraction(1, 10), C=5, slots=17, skip=range(7, 13), origin_ns=41_300_777, jitter_ns=4_000_000,
+         latency_ns=(10_000_000, 60_000_000), first_tick_ns=0, ticks=240, negate_p=0.4,
+         about="short chunks; six skipped queries leave a gap with no target; pushes stop and coverage ends"),
+    dict(name="ensemble_k0.5_30Hz_C15_on_ticks", mode={"mode": "temporal_ensembling", "k": 0.5},
+         step=Fraction(1, 30), C=15, slots=18, origin_ns=100_000_000, jitter_ns=0, latency_ns=(0, 0),
+         first_tick_ns=0, ticks=80, negate_p=0.3,
+         about="30 Hz from a tick-aligned origin: every third grid point falls on a tick"),
+    dict(name="ensemble_k0.5_10Hz_C12_slow_inference", mode={"mode": "temporal_ensembling", "k": 0.5},
+         step=Fraction(1, 10), C=12, slots=14, origin_ns=7_654_321, jitter_ns=2_500_000,
+         latency_ns=(20_000_000, 150_000_000), skip_p=0.1, first_tick_ns=0, ticks=165, negate_p=0.5,
+         about="inference latency up to 1.5 steps: chunks arrive after their first steps have passed"),
+    dict(name="ensemble_k0.01_30Hz_C8_skips_and_end", mode={"mode": "temporal_ensembling", "k": 0.01},
+         step=Fraction(1, 30), C=8, slots=36, origin_ns=12_345_678, jitter_ns=3_000_000,
+         latency_ns=(3_000_000, 30_000_000), skip_p=0.25, first_tick_ns=0, ticks=150, negate_p=0.3,
+         about="one query in four skipped; pushes stop and coverage ends"),
+    # Receding horizon.
+    dict(name="receding_n2_10Hz_C10_on_ticks", mode={"mode": "receding_horizon", "execute_steps": 2},
+         step=Fraction(1, 10), C=10, slots=14, origin_ns=30_000_000, jitter_ns=0,
+         latency_ns=(0, 30_000_000), latency_quantum=10_000_000, first_tick_ns=0, ticks=165, negate_p=0.3,
+         also_exposes=("strict_handover",),
+         about="observations on ticks, latency a whole number of ticks: handovers exactly at n steps"),
+    dict(name="receding_n5_30Hz_C8_gap_and_end", mode={"mode": "receding_horizon", "execute_steps": 5},
+         step=Fraction(1, 30), C=8, slots=36, skip=range(12, 24), origin_ns=15_432_109, jitter_ns=3_000_000,
+         latency_ns=(10_000_000, 40_000_000), first_tick_ns=0, ticks=150, negate_p=0.3,
+         about="pending chunks replaced every step; a query gap lets the chunk run out; pushes stop"),
+    dict(name="receding_n5_10Hz_C5_sparse", mode={"mode": "receding_horizon", "execute_steps": 5},
+         step=Fraction(1, 10), C=5, slots=24, skip_p=0.45, origin_ns=61_111_111, jitter_ns=4_000_000,
+         latency_ns=(10_000_000, 80_000_000), first_tick_ns=0, ticks=245, negate_p=0.3,
+         about="n = C and sparse queries: the next chunk often arrives after the current one ended"),
+]
+
+# Which deliberate mistakes every scenario of a mode must expose (a target more than 1e-6
+# away somewhere); a scenario's `also_exposes` adds to these.
+MUST_EXPOSE = {
+    "temporal_ensembling": ("newest_first", "no_align", "no_interp", "long_arc", "own_clock"),
+    "receding_horizon": ("no_interp", "long_arc", "fifo_pending"),
+}
+
+
+def target_json(t: dict | None):
+    if t is None:
+        return None
+    return {
+        arm: {"position": list(t[arm]["p"]), "rotation": quat_to_matrix(t[arm]["q"]).tolist(), "jaw": t[arm]["jaw"]}
+        for arm in ARMS
+    }
+
+
+def execution_cases() -> list[dict]:
+    rng = family_rng(5)
+    cases = []
+    for cfg in EXECUTION_TABLE:
+        sc = make_scenario(rng, cfg)
+        stats: dict = {}
+        expected = run_execution(sc, DEFINITION, stats)
+        for mistake in MUST_EXPOSE[sc["mode"]["mode"]] + cfg.get("also_exposes", ()):
+            diff = max_difference(expected, run_execution(sc, Variant(**{mistake: True})))
+            assert diff > 1e-6, f"{sc['name']}: the vectors do not tell {mistake} apart ({diff:e})"
+        summary = {
+            "chunks": len(sc["chunks"]),
+            "negated_quaternions": sum(c["negated"] for c in sc["chunks"]),
+            "ticks_with_target": sum(t is not None for t in expected),
+            "ticks_without_target": sum(t is None for t in expected),
+            **{k: int(v) for k, v in sorted(stats.items())},
+        }
+        cases.append(
+            {
+                "name": sc["name"],
+                "about": sc["about"],
+                "mode": sc["mode"],
+                "step_s": float(sc["step"]),
+                "servo_period_ns": SERVO_PERIOD_NS,
+                "first_tick_ns": sc["first_tick_ns"],
+                "ticks": sc["ticks"],
+                "chunks": [
+                    {
+                        "observed_at_ns": c["observed_at_ns"],
+                        "pushed_at_ns": c["pushed_at_ns"],
+                        "push_before_tick": c["push_before_tick"],
+                        "grid_step": c["grid"],
+                        "targets": [
+                            {
+                                a: {"position": list(e[a]["p"]), "quaternion_wxyz": list(e[a]["q"]), "jaw": e[a]["jaw"]}
+                                for a in ARMS
+                            }
+                            for e in c["targets"]
+                        ],
+                    }
+                    for c in sc["chunks"]
+                ],
+                "summary": summary,
+                "expected": [target_json(t) for t in expected],
+            }
+        )
+    return cases
+
+
 # --- output --------------------------------------------------------------------------------
 
 
@@ -331,6 +762,7 @@ def build() -> dict:
         "rotation6d": rotation6d_cases(),
         "normalization": normalization_cases(representation),
         "ensemble": ensemble_cases(),
+        "execution": execution_cases(),
     }
 
 
