@@ -75,35 +75,37 @@ fn robot(at: Timestamp, measured: &BimanualTarget) -> RobotState {
     }
 }
 
-/// A gate that is Running and streaming.
+/// A gate that is Running and streaming: connected, armed and pressed on three ticks just
+/// before `now`.
 fn running_gate(now: Timestamp, measured: &BimanualTarget) -> SafetyGate {
     let mut gate = SafetyGate::new(SafetyConfig::default()).unwrap();
-    let frames: Vec<_> = CameraId::ALL.iter().map(|c| (*c, now)).collect();
-    let robot = robot(now, measured);
     let policy = PolicyInfo {
         name: "bench".into(),
         representation: ActionRepresentation::HybridRelative,
         cameras: CameraId::ALL.to_vec(),
     };
-    let mut tick = |deadman: bool, requests: &[Request]| {
+    let mut tick = |at: Timestamp, deadman: bool, requests: &[Request]| {
+        let frames: Vec<_> = CameraId::ALL.iter().map(|c| (*c, at)).collect();
+        let robot = robot(at, measured);
         let sample = [DeadmanSample {
             source: DeadmanSource::Keyboard,
             held: deadman,
-            sampled_at: now,
+            sampled_at: at,
         }];
         gate.tick(&TickInput {
-            now,
+            now: at,
             robot: Some(&robot),
             deadman: &sample,
             camera_frames: &frames,
             candidate: None,
             policy_error: None,
             requests,
-        });
+        })
     };
-    tick(false, &[]);
-    tick(false, &[Request::Arm(policy)]);
-    tick(true, &[]);
+    tick(now.add_secs_f64(-0.03), false, &[]);
+    tick(now.add_secs_f64(-0.02), false, &[Request::Arm(policy)]);
+    let out = tick(now.add_secs_f64(-0.01), true, &[]);
+    assert_eq!(out.state, srt_core::safety::GateState::Running);
     gate
 }
 
@@ -148,8 +150,8 @@ fn benches(c: &mut Criterion) {
         policy_error: None,
         requests: &[],
     };
-    // The candidate is observed at 9.9 s, after the gate's resume at 9.95 s would make it
-    // stale, so re-anchor the candidate's times to "now" for a streaming tick.
+    // The ensemble's oldest chunk is observed long before the gate's resume, which would make
+    // it stale: re-stamp the candidate as observed now, so the tick streams.
     let mut fresh = candidate;
     fresh.newest_observed_at = now;
     fresh.oldest_observed_at = now;
