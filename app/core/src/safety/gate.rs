@@ -511,25 +511,23 @@ impl SafetyGate {
             return self.enter_fault(input, FaultReason::BackendStale { age_s: None });
         };
 
-        // Observation freshness: every camera the policy reads.
-        let cameras = self
-            .policy
-            .as_ref()
-            .map(|p| p.cameras.clone())
-            .unwrap_or_default();
-        for camera in cameras {
-            let newest = input
-                .camera_frames
-                .iter()
-                .filter(|(c, _)| *c == camera)
-                .map(|(_, t)| *t)
-                .max();
-            let age_s = newest.map(|t| now.seconds_since(t));
-            let fresh =
-                age_s.is_some_and(|a| a >= -FUTURE_TOLERANCE_S && a <= self.config.max_frame_age_s);
-            if !fresh {
-                return self.enter_holding(input, HoldReason::FramesStale { camera, age_s });
-            }
+        // Observation freshness: every camera the policy reads (no allocation per tick).
+        let max_frame_age_s = self.config.max_frame_age_s;
+        let stale_camera = self.policy.as_ref().and_then(|policy| {
+            policy.cameras.iter().find_map(|&camera| {
+                let newest = input
+                    .camera_frames
+                    .iter()
+                    .filter(|(c, _)| *c == camera)
+                    .map(|(_, t)| *t)
+                    .max();
+                let age_s = newest.map(|t| now.seconds_since(t));
+                let fresh = age_s.is_some_and(|a| a >= -FUTURE_TOLERANCE_S && a <= max_frame_age_s);
+                (!fresh).then_some((camera, age_s))
+            })
+        });
+        if let Some((camera, age_s)) = stale_camera {
+            return self.enter_holding(input, HoldReason::FramesStale { camera, age_s });
         }
 
         // Inference freshness, and only chunks observed after the resume.
