@@ -14,7 +14,7 @@
 
 use std::str::FromStr;
 
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -308,18 +308,11 @@ pub fn decode_chunk(
     Ok(out)
 }
 
-/// The rotation a decoded 6D block stands for (a convenience for tests and tools).
-pub fn rotation_of(encoded: &ArmVector) -> Result<UnitQuaternion<f64>, Rotation6dError> {
-    let mut six = [0.0; 6];
-    six.copy_from_slice(&encoded[ROTATION_OFFSET..ROTATION_OFFSET + 6]);
-    rotation6d::decode(&six)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::frames::{rotation_distance_rad, translation_distance_m};
-    use nalgebra::{Translation3, Unit};
+    use nalgebra::{Translation3, Unit, UnitQuaternion};
     use proptest::prelude::*;
 
     fn arb_rotation() -> impl Strategy<Value = UnitQuaternion<f64>> {
