@@ -1,0 +1,1 @@
+//! Headless wgpu renderer for the simulator's cameras.
