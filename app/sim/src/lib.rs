@@ -1,1 +1,13 @@
-//! The built-in dVRK simulator.
+//! The built-in dVRK simulator: the embedded default backend.
+//!
+//! It keeps the one physical fact the method exists for: the robot's absolute kinematics are
+//! wrong (set-up joints read by potentiometers) while its relative motion is right. TRUE
+//! joints move the tools, objects and images; REPORTED joints produce `measured_cp`; commands
+//! go through the reported kinematics.
+
+pub mod arm;
+pub mod dvrk_data;
+pub mod error_model;
+pub mod kinematics;
+pub mod model;
+pub mod robot;
