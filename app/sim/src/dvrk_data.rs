@@ -255,13 +255,13 @@ impl Doc {
         let mut links = Vec::new();
         for (i, link) in self.array(value, key, path)?.iter().enumerate() {
             let lp = format!("{field}[{i}]");
-            if let Some(convention) = link.get("convention") {
-                if convention.as_str() != Some("modified") {
-                    return Err(self.err(
-                        &join(&lp, "convention"),
-                        format!("only \"modified\" DH is supported, got {convention}"),
-                    ));
-                }
+            if let Some(convention) = link.get("convention")
+                && convention.as_str() != Some("modified")
+            {
+                return Err(self.err(
+                    &join(&lp, "convention"),
+                    format!("only \"modified\" DH is supported, got {convention}"),
+                ));
             }
             let joint_type = match link.get("type").and_then(Value::as_str) {
                 Some("revolute") => JointType::Revolute,
@@ -318,6 +318,7 @@ fn join(path: &str, key: &str) -> String {
 }
 
 /// The files write ±π/2 as ±1.5708; the spec says to read those as exactly ±π/2.
+#[allow(clippy::approx_constant)] // 1.5708 is the files' spelling, matched on purpose
 fn exact_half_pi(x: f64) -> f64 {
     if (x.abs() - 1.5708).abs() < 1e-9 {
         std::f64::consts::FRAC_PI_2.copysign(x)
@@ -492,6 +493,7 @@ fn expect_len(doc: &Doc, chain: &DhChain, n: usize, field: &str) -> Result<(), D
 }
 
 #[cfg(test)]
+#[allow(clippy::float_cmp)] // values must come through exactly
 mod tests {
     use super::*;
 

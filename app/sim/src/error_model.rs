@@ -322,6 +322,7 @@ fn gaussian(rng: &mut ChaCha8Rng, std: f64) -> f64 {
 }
 
 #[cfg(test)]
+#[allow(clippy::float_cmp)] // reproducibility is asserted bit for bit
 mod tests {
     use super::*;
     use srt_core::frames::ArmId;

@@ -58,6 +58,11 @@ impl DhLink {
         twist * along_x * turn * along_z
     }
 
+    /// Whether `q` is finite and within this joint's limits.
+    pub fn within_limits(&self, q: f64) -> bool {
+        q.is_finite() && self.limits.is_none_or(|(lo, hi)| (lo..=hi).contains(&q))
+    }
+
     /// `q` clamped into this joint's limits (unchanged where there are none).
     pub fn clamp(&self, q: f64) -> f64 {
         match self.limits {

@@ -10,4 +10,5 @@ pub mod dvrk_data;
 pub mod error_model;
 pub mod kinematics;
 pub mod model;
+pub mod repeatability;
 pub mod robot;

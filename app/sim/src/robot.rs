@@ -111,7 +111,7 @@ impl SimRobot {
             ));
         }
         for (i, link) in model.ecm.links.iter().enumerate() {
-            if link.clamp(config.ecm_q[i]) != config.ecm_q[i] || !config.ecm_q[i].is_finite() {
+            if !link.within_limits(config.ecm_q[i]) {
                 return Err(format!(
                     "ecm_q[{i}] = {} is outside the ECM {} limits {:?}",
                     config.ecm_q[i], link.name, link.limits
@@ -120,7 +120,7 @@ impl SimRobot {
         }
         for (i, link) in model.psm.chain.links.iter().enumerate() {
             let q = config.psm_home_q[i];
-            if link.clamp(q) != q || !q.is_finite() {
+            if !link.within_limits(q) {
                 return Err(format!(
                     "psm_home_q[{i}] = {q} is outside the PSM {} limits {:?}",
                     link.name, link.limits
@@ -397,7 +397,7 @@ impl SimRobot {
         if !solution.limited_joints.is_empty() {
             warnings.push(self.limit_warning(arm, &solution));
         }
-        if jaw != jaw_rad {
+        if !(jaw_lo..=jaw_hi).contains(&jaw_rad) {
             warnings.push(format!(
                 "{}: jaw goal {jaw_rad:.3} rad clipped to its limit {jaw:.3} rad",
                 arm.dvrk_name()
@@ -434,6 +434,7 @@ fn six(q: &[f64; 7]) -> [f64; 6] {
 }
 
 #[cfg(test)]
+#[allow(clippy::float_cmp)] // determinism is asserted bit for bit
 mod tests {
     use super::*;
     use crate::dvrk_data::DvrkData;
