@@ -1,0 +1,92 @@
+//! The real binary's command line.
+
+use std::process::Command;
+
+fn console() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_srt-console"))
+}
+
+#[test]
+fn repeatability_prints_the_table() {
+    let out = console()
+        .args(["repeatability", "--robots", "2"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    for needle in [
+        "camera-centric",
+        "tool-centric",
+        "hybrid-relative",
+        "Ref config",
+        "(paper 0.6)",
+    ] {
+        assert!(text.contains(needle), "{needle} missing:\n{text}");
+    }
+}
+
+#[test]
+fn repeatability_json_has_three_setups_of_three_representations() {
+    let out = console()
+        .args([
+            "repeatability",
+            "--json",
+            "--robots",
+            "1",
+            "--preset",
+            "ideal",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let results = report["results"].as_array().unwrap();
+    assert_eq!(results.len(), 3);
+    for result in results {
+        let rmse = result["rmse_mm"].as_array().unwrap();
+        assert_eq!(rmse.len(), 3);
+        // Ideal kinematics: every replay tracks exactly.
+        assert!(rmse.iter().all(|v| v.as_f64().unwrap() < 0.01), "{result}");
+    }
+    assert_eq!(report["representations"][2], "hybrid_relative");
+}
+
+#[test]
+fn bad_input_is_a_clear_error() {
+    let out = console()
+        .args(["repeatability", "--preset", "perfect"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("unknown error preset \"perfect\""), "{err}");
+
+    let dir = std::env::temp_dir().join(format!("srt-bad-kinematics-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let real = srt_sim::dvrk_data::default_data_dir();
+    for f in ["LND.json", "ECM.json", "suj-simulated.json"] {
+        std::fs::copy(real.join(f), dir.join(f)).unwrap();
+    }
+    std::fs::write(
+        dir.join("PSM.json"),
+        "{ \"DH\": { \"joints\": [ { \"alpha\": 0 } ] } }",
+    )
+    .unwrap();
+    let out = console()
+        .args(["repeatability", "--kinematics"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("PSM.json: DH.joints[0].type"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
