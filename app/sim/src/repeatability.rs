@@ -80,7 +80,7 @@ impl Default for RepeatabilityConfig {
                 },
                 SujShift {
                     name: "Eval config 2 (shift right)".to_owned(),
-                    delta: [-20.0, -10.0, 15.0, -8.0, -5.0, 4.0],
+                    delta: [-20.0, 10.0, -15.0, 8.0, 5.0, -4.0],
                 },
             ],
         }

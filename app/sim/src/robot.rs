@@ -23,9 +23,9 @@ pub struct RobotConfig {
     pub seed: u64,
     /// ECM joints (yaw, pitch rad; insertion m; roll rad), held still.
     pub ecm_q: [f64; 4],
-    /// PSM home configuration in reported joints (yaw, pitch, insertion, roll, wrist pitch,
-    /// wrist yaw, jaw).
-    pub psm_home_q: [f64; 7],
+    /// PSM home configurations in reported joints (yaw, pitch, insertion, roll, wrist
+    /// pitch, wrist yaw, jaw).
+    pub psm_home_q: Bimanual<[f64; 7]>,
     /// Fixed simulation step, seconds.
     pub step_s: f64,
 }
@@ -35,8 +35,13 @@ impl Default for RobotConfig {
         RobotConfig {
             errors: ErrorPreset::Realistic.config(),
             seed: 1,
-            ecm_q: [0.0, 0.0, 0.04, 0.0],
-            psm_home_q: [0.0, 0.0, 0.16, 0.0, 0.0, 0.0, 0.3],
+            ecm_q: [0.0, 0.0, 0.10, 0.0],
+            // Tool tips 11 cm in front of the camera, 3 cm either side of its axis, wrists
+            // straight, jaws a little open.
+            psm_home_q: Bimanual::new(
+                [0.6542, 0.2434, 0.1842, 0.0, 0.0, 0.0, 0.3],
+                [-0.3364, 0.3271, 0.1953, 0.0, 0.0, 0.0, 0.3],
+            ),
             step_s: 0.001,
         }
     }
@@ -94,6 +99,11 @@ pub struct SimRobot {
     time_s: f64,
 }
 
+/// Depth of the workspace centre along the optical axis, metres.
+pub const WORKSPACE_DEPTH_M: f64 = 0.12;
+/// Height of the workspace centre above the table top, metres.
+pub const TABLE_BELOW_CENTRE_M: f64 = 0.02;
+
 /// Largest jaw command accepted at all (beyond it the command is nonsense, not a clip), rad.
 const JAW_COMMAND_RANGE_RAD: f64 = std::f64::consts::PI;
 
@@ -118,13 +128,17 @@ impl SimRobot {
                 ));
             }
         }
-        for (i, link) in model.psm.chain.links.iter().enumerate() {
-            let q = config.psm_home_q[i];
-            if !link.within_limits(q) {
-                return Err(format!(
-                    "psm_home_q[{i}] = {q} is outside the PSM {} limits {:?}",
-                    link.name, link.limits
-                ));
+        for (arm, home) in config.psm_home_q.iter() {
+            for (i, link) in model.psm.chain.links.iter().enumerate() {
+                let q = home[i];
+                if !link.within_limits(q) {
+                    return Err(format!(
+                        "psm_home_q.{}[{i}] = {q} is outside the PSM {} limits {:?}",
+                        arm.key(),
+                        link.name,
+                        link.limits
+                    ));
+                }
             }
         }
         let mut errors = RobotErrors::draw(config.errors, config.seed);
@@ -140,8 +154,8 @@ impl SimRobot {
             ),
         };
         let backlash = errors.psm_backlash();
-        let home = config.psm_home_q;
         let psms = Bimanual::new(ArmId::Psm1, ArmId::Psm2).map(|_, arm| {
+            let home = *config.psm_home_q.get(arm);
             let offsets = errors.psm_offsets(arm);
             // At rest the motors read home, so the true joints sit an offset away.
             let q_true = std::array::from_fn(|i| home[i] - offsets[i]);
@@ -232,6 +246,26 @@ impl SimRobot {
     pub fn reported_world_from_camera(&self) -> Pose {
         self.model
             .world_from_left_camera(&self.suj_reported.ecm, &self.config.ecm_q)
+    }
+
+    /// The task workspace in the world: origin on the table top straight below the point
+    /// 12 cm along the TRUE camera's optical axis, z up, x along the camera's x projected
+    /// onto the table. Scenes are built in this frame. The table top is 2 cm below that
+    /// point, so the home tool tips hover about 3 cm above it.
+    pub fn world_from_workspace(&self) -> Pose {
+        let camera = self.true_world_from_camera();
+        let centre = camera * Point3::new(0.0, 0.0, WORKSPACE_DEPTH_M);
+        let x = camera.rotation * nalgebra::Vector3::x();
+        let x = nalgebra::Vector3::new(x.x, x.y, 0.0).normalize();
+        let z = nalgebra::Vector3::z();
+        let y = z.cross(&x);
+        let rotation = nalgebra::UnitQuaternion::from_rotation_matrix(
+            &nalgebra::Rotation3::from_basis_unchecked(&[x, y, z]),
+        );
+        Pose::from_parts(
+            nalgebra::Translation3::new(centre.x, centre.y, centre.z - TABLE_BELOW_CENTRE_M),
+            rotation,
+        )
     }
 
     /// The TRUE tool frame in the world.
@@ -574,6 +608,22 @@ mod tests {
             .fold(0.0, f64::max);
         assert!(diff < 0.2f64.to_radians(), "noise only: {diff}");
         assert!(r.move_suj(arm, [f64::NAN; 6]).is_err());
+    }
+
+    #[test]
+    fn home_tools_hover_over_the_workspace_table() {
+        let mut r = robot(ErrorPreset::Ideal);
+        r.enable_and_home();
+        let workspace_from_world = r.world_from_workspace().inverse();
+        for arm in ArmId::ALL {
+            let tip =
+                workspace_from_world * Point3::from(r.true_world_from_tool(arm).translation.vector);
+            assert!(tip.z > 0.015 && tip.z < 0.045, "{arm} tip height {}", tip.z);
+            assert!(
+                tip.x.abs() < 0.05 && tip.y.abs() < 0.05,
+                "{arm} tip at {tip}"
+            );
+        }
     }
 
     #[test]
