@@ -8,6 +8,7 @@
 //! `PinholeIntrinsics::project` is drawn at that pixel (pixel centres at integers, as in
 //! OpenCV).
 
+pub mod demo;
 mod error;
 mod mesh;
 pub mod projection;

@@ -74,3 +74,41 @@ mod tests {
         assert!(depth(0.1) > depth(0.2), "reversed z: nearer is larger");
     }
 }
+
+/// `world_from_camera` for an OpenCV camera at `eye_world` looking at `target_world`, with
+/// image "up" (−y) as close to `up_world` as possible. `None` when the eye is at the target
+/// or looks along `up_world`.
+pub fn look_at(
+    eye_world: &nalgebra::Point3<f64>,
+    target_world: &nalgebra::Point3<f64>,
+    up_world: &nalgebra::Vector3<f64>,
+) -> Option<srt_core::frames::Pose> {
+    let z = (target_world - eye_world).try_normalize(1e-12)?;
+    let x = z.cross(up_world).try_normalize(1e-12)?;
+    // OpenCV: y points down in the image, i.e. away from `up_world`.
+    let y = z.cross(&x);
+    let rotation = nalgebra::Rotation3::from_basis_unchecked(&[x, y, z]);
+    Some(nalgebra::Isometry3::from_parts(
+        nalgebra::Translation3::from(eye_world.coords),
+        nalgebra::UnitQuaternion::from_rotation_matrix(&rotation),
+    ))
+}
+
+#[cfg(test)]
+mod look_at_tests {
+    use super::*;
+    use nalgebra::{Point3, Vector3};
+
+    #[test]
+    fn look_at_puts_the_target_ahead_and_up_at_the_top() {
+        let eye = Point3::new(0.1, -0.2, 0.3);
+        let target = Point3::new(0.0, 0.0, 0.0);
+        let pose = look_at(&eye, &target, &Vector3::z()).unwrap();
+        let in_camera = pose.inverse() * target;
+        assert!(in_camera.x.abs() < 1e-12 && in_camera.y.abs() < 1e-12 && in_camera.z > 0.0);
+        // A point above the target appears above the image centre (y < 0).
+        let above = pose.inverse() * Point3::new(0.0, 0.0, 0.05);
+        assert!(above.y < 0.0);
+        assert!(look_at(&eye, &eye, &Vector3::z()).is_none());
+    }
+}

@@ -142,7 +142,7 @@ fn texel(kind: TextureKind, u: f32, v: f32) -> [f32; 3] {
             let ridge_big = 1.0 - (2.0 * fbm(wu, wv, 3, 4, seed ^ 0xC3) - 1.0).abs();
             let ridge_small = 1.0 - (2.0 * fbm(wu, wv, 10, 3, seed ^ 0xD4) - 1.0).abs();
             let vessel =
-                smoothstep(0.93, 0.985, ridge_big).max(0.6 * smoothstep(0.95, 0.99, ridge_small));
+                smoothstep(0.955, 0.99, ridge_big).max(0.6 * smoothstep(0.965, 0.993, ridge_small));
             lerp3(c, [0.52, 0.1, 0.16], 0.85 * vessel)
         }
         TextureKind::Cloth { seed } => {
