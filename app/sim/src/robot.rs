@@ -275,6 +275,30 @@ impl SimRobot {
             .world_from_tool(arm, self.suj_true.psm.get(arm), &six(&q))
     }
 
+    /// The TRUE shaft frame in the world: z along the shaft toward the tool, origin where the
+    /// shaft ends at the wrist; it turns with the instrument's roll (wrist cameras are
+    /// mounted on it).
+    pub fn true_world_from_shaft(&self, arm: ArmId) -> Pose {
+        let q = self.psms.get(arm).true_q();
+        self.model
+            .suj_psm
+            .get(arm)
+            .world_from_rcm(self.suj_true.psm.get(arm))
+            * self.model.psm.chain.frames(&six(&q))[3]
+    }
+
+    /// The shaft frame in the camera frame as the robot believes it (REPORTED joints).
+    pub fn measured_camera_from_shaft(&self, arm: ArmId) -> Pose {
+        let q = self.psms.get(arm).measured_q();
+        let world_from_shaft = self
+            .model
+            .suj_psm
+            .get(arm)
+            .world_from_rcm(self.suj_reported.psm.get(arm))
+            * self.model.psm.chain.frames(&six(&q))[3];
+        self.reported_world_from_camera().inverse() * world_from_shaft
+    }
+
     /// The TRUE tool frame in the TRUE left camera frame (what the images show).
     pub fn true_camera_from_tool(&self, arm: ArmId) -> Pose {
         self.true_world_from_camera().inverse() * self.true_world_from_tool(arm)
