@@ -6,6 +6,7 @@
 //! go through the reported kinematics.
 
 pub mod arm;
+pub mod backend;
 pub mod cameras;
 pub mod dvrk_data;
 pub mod error_model;

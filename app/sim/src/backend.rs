@@ -1,0 +1,325 @@
+//! The simulator as a [`RobotBackend`]: a named thread steps the simulation in real time at
+//! its fixed step and publishes the robot state at 100 Hz; commands reach it through a
+//! bounded queue. Nothing here blocks the caller beyond a short mutex hold to copy the
+//! latest state.
+//!
+//! For headless data generation, step the simulation directly instead (as fast as possible,
+//! and fully deterministic); this wrapper is for the GUI.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex, PoisonError};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use srt_core::backend::{BackendError, RobotBackend, RobotCommand, RobotState};
+use srt_core::time::{Clock, Timestamp};
+
+use crate::robot::SimRobot;
+
+/// What the backend thread steps: the robot alone, or the robot with its scene.
+pub trait SimulationCore: Send + 'static {
+    /// Advances one fixed step.
+    fn step(&mut self);
+    /// The fixed step, seconds.
+    fn step_s(&self) -> f64;
+    /// Executes one command (refusals are also reported in the next state's arm errors).
+    fn command(&mut self, command: RobotCommand) -> Result<(), BackendError>;
+    /// The robot state, stamped `measured_at`.
+    fn state(&mut self, measured_at: Timestamp) -> RobotState;
+}
+
+impl SimulationCore for SimRobot {
+    fn step(&mut self) {
+        SimRobot::step(self);
+    }
+    fn step_s(&self) -> f64 {
+        self.config().step_s
+    }
+    fn command(&mut self, command: RobotCommand) -> Result<(), BackendError> {
+        SimRobot::command(self, command)
+    }
+    fn state(&mut self, measured_at: Timestamp) -> RobotState {
+        SimRobot::state(self, measured_at)
+    }
+}
+
+/// Settings of the real-time backend.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimBackendConfig {
+    /// How often the state is published, seconds (the dVRK publishes at 100 Hz).
+    pub state_period_s: f64,
+    /// Capacity of the command queue.
+    pub command_capacity: usize,
+    /// If the simulation falls further behind the clock than this, it skips ahead (and
+    /// counts an overrun) rather than racing to catch up, seconds.
+    pub max_lag_s: f64,
+}
+
+impl Default for SimBackendConfig {
+    fn default() -> Self {
+        SimBackendConfig {
+            state_period_s: 0.01,
+            command_capacity: 256,
+            max_lag_s: 0.25,
+        }
+    }
+}
+
+struct Shared {
+    latest: Mutex<Option<RobotState>>,
+    stop: AtomicBool,
+    /// Why the thread ended, if it ended on its own.
+    ended: Mutex<Option<String>>,
+    overruns: AtomicU64,
+}
+
+/// The simulator behind the [`RobotBackend`] trait, stepping in real time on its own thread.
+pub struct SimBackend {
+    shared: Arc<Shared>,
+    commands: SyncSender<RobotCommand>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl SimBackend {
+    /// Starts the thread `srt-sim` stepping `core` against `clock`.
+    pub fn start<C: SimulationCore>(
+        core: C,
+        clock: Arc<dyn Clock>,
+        config: SimBackendConfig,
+    ) -> Result<SimBackend, BackendError> {
+        let (commands, receiver) = mpsc::sync_channel(config.command_capacity.max(1));
+        let shared = Arc::new(Shared {
+            latest: Mutex::new(None),
+            stop: AtomicBool::new(false),
+            ended: Mutex::new(None),
+            overruns: AtomicU64::new(0),
+        });
+        let thread_shared = Arc::clone(&shared);
+        let thread = std::thread::Builder::new()
+            .name("srt-sim".to_owned())
+            .spawn(move || run(core, &*clock, &receiver, &thread_shared, config))
+            .map_err(|e| BackendError::Disconnected {
+                backend: "simulator".to_owned(),
+                reason: format!("cannot start the simulator thread: {e}"),
+            })?;
+        Ok(SimBackend {
+            shared,
+            commands,
+            thread: Some(thread),
+        })
+    }
+
+    /// How many times the simulation fell too far behind the clock and skipped ahead.
+    pub fn overruns(&self) -> u64 {
+        self.shared.overruns.load(Ordering::Relaxed)
+    }
+
+    /// Stops the simulation thread, as if the robot had been switched off; afterwards
+    /// `latest_state` reports a disconnection.
+    pub fn stop(&mut self) {
+        self.shared.stop.store(true, Ordering::Relaxed);
+        if let Some(thread) = self.thread.take() {
+            if thread.join().is_err() {
+                *lock(&self.shared.ended) = Some("the simulator thread panicked".to_owned());
+            }
+        }
+    }
+}
+
+impl Drop for SimBackend {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+fn lock<T>(mutex: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    // A panic while holding the lock cannot leave a state copy half-written.
+    mutex.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+fn run<C: SimulationCore>(
+    mut core: C,
+    clock: &dyn Clock,
+    commands: &Receiver<RobotCommand>,
+    shared: &Shared,
+    config: SimBackendConfig,
+) {
+    let step_s = core.step_s();
+    let start = clock.now();
+    let mut sim_time_s = 0.0;
+    let mut next_publish_s = 0.0;
+    while !shared.stop.load(Ordering::Relaxed) {
+        while let Ok(command) = commands.try_recv() {
+            // A refusal is already on the arm's error list for the next state.
+            let _ = core.command(command);
+        }
+        let now_s = clock.now().seconds_since(start);
+        if now_s - sim_time_s > config.max_lag_s {
+            shared.overruns.fetch_add(1, Ordering::Relaxed);
+            sim_time_s = now_s - step_s;
+        }
+        while sim_time_s + step_s <= now_s {
+            core.step();
+            sim_time_s += step_s;
+            if sim_time_s + 1e-9 >= next_publish_s {
+                let state = core.state(start.add_secs_f64(sim_time_s));
+                *lock(&shared.latest) = Some(state);
+                next_publish_s = sim_time_s + config.state_period_s;
+            }
+        }
+        std::thread::sleep(Duration::from_micros(500));
+    }
+    *lock(&shared.ended) = Some("the simulator was stopped".to_owned());
+}
+
+impl RobotBackend for SimBackend {
+    fn name(&self) -> &str {
+        "simulator"
+    }
+
+    fn latest_state(&mut self) -> Result<Option<RobotState>, BackendError> {
+        if let Some(reason) = lock(&self.shared.ended).clone() {
+            return Err(BackendError::Disconnected {
+                backend: "simulator".to_owned(),
+                reason,
+            });
+        }
+        Ok(lock(&self.shared.latest).take())
+    }
+
+    fn send(&mut self, command: RobotCommand) -> Result<(), BackendError> {
+        self.commands.try_send(command).map_err(|e| match e {
+            TrySendError::Full(c) => BackendError::Refused {
+                arm: c.arm,
+                command: c.command.name(),
+                reason: "the simulator's command queue is full (it is not keeping up)".to_owned(),
+            },
+            TrySendError::Disconnected(_) => BackendError::Disconnected {
+                backend: "simulator".to_owned(),
+                reason: "the simulator thread has ended".to_owned(),
+            },
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dvrk_data::DvrkData;
+    use crate::error_model::ErrorPreset;
+    use crate::model::RobotModel;
+    use crate::robot::RobotConfig;
+    use srt_core::backend::{ArmCommand, OperatingState};
+    use srt_core::frames::{ArmId, Pose, translation_distance_m};
+    use srt_core::time::ManualClock;
+
+    fn robot() -> SimRobot {
+        let model = RobotModel::from_data(&DvrkData::load_default().unwrap());
+        SimRobot::new(model, RobotConfig::with_preset(ErrorPreset::Ideal, 1)).unwrap()
+    }
+
+    /// Advances the manual clock in small increments, giving the thread time to follow, until
+    /// `done` holds for a fresh state (or a wall-clock timeout).
+    fn advance_until(
+        backend: &mut SimBackend,
+        clock: &ManualClock,
+        mut done: impl FnMut(&RobotState) -> bool,
+    ) -> RobotState {
+        for _ in 0..2000 {
+            clock.advance_s(0.01);
+            std::thread::sleep(Duration::from_millis(2));
+            if let Some(state) = backend.latest_state().unwrap() {
+                if done(&state) {
+                    return state;
+                }
+            }
+        }
+        panic!("condition not reached");
+    }
+
+    #[test]
+    fn enable_home_and_servo_through_the_thread() {
+        let clock = Arc::new(ManualClock::new(Timestamp::from_nanos(1_000_000_000)));
+        let mut backend =
+            SimBackend::start(robot(), clock.clone(), SimBackendConfig::default()).unwrap();
+        let first = advance_until(&mut backend, &clock, |_| true);
+        assert_eq!(first.arms.psm1.operating_state, OperatingState::Disabled);
+        assert!(first.received_at >= Timestamp::from_nanos(1_000_000_000));
+
+        for arm in ArmId::ALL {
+            backend
+                .send(RobotCommand {
+                    arm,
+                    command: ArmCommand::Enable,
+                })
+                .unwrap();
+            backend
+                .send(RobotCommand {
+                    arm,
+                    command: ArmCommand::Home,
+                })
+                .unwrap();
+        }
+        let homed = advance_until(&mut backend, &clock, |s| {
+            s.arms.iter().all(|(_, a)| a.is_homed && !a.is_busy)
+        });
+        let start = homed.arms.psm2.measured_camera_from_tool;
+        let target = Pose::translation(0.0, 0.01, 0.0) * start;
+        backend
+            .send(RobotCommand {
+                arm: ArmId::Psm2,
+                command: ArmCommand::ServoCp {
+                    camera_from_tool: target,
+                    jaw_rad: 0.1,
+                },
+            })
+            .unwrap();
+        let moved = advance_until(&mut backend, &clock, |s| {
+            translation_distance_m(&s.arms.psm2.measured_camera_from_tool, &target) < 1e-6
+        });
+        assert!(moved.received_at > homed.received_at);
+    }
+
+    #[test]
+    fn refusals_show_up_in_the_state_and_a_stopped_simulator_is_a_disconnection() {
+        let clock = Arc::new(ManualClock::new(Timestamp::from_nanos(0)));
+        let mut backend =
+            SimBackend::start(robot(), clock.clone(), SimBackendConfig::default()).unwrap();
+        let state = advance_until(&mut backend, &clock, |_| true);
+        backend
+            .send(RobotCommand {
+                arm: ArmId::Psm1,
+                command: ArmCommand::ServoCp {
+                    camera_from_tool: state.arms.psm1.measured_camera_from_tool,
+                    jaw_rad: 0.0,
+                },
+            })
+            .unwrap();
+        let refused = advance_until(&mut backend, &clock, |s| !s.arms.psm1.errors.is_empty());
+        assert!(refused.arms.psm1.errors[0].contains("servo_cp refused: arm is disabled"));
+
+        backend.stop();
+        let e = backend.latest_state().unwrap_err();
+        assert!(matches!(e, BackendError::Disconnected { .. }), "{e}");
+        let e = backend
+            .send(RobotCommand {
+                arm: ArmId::Psm1,
+                command: ArmCommand::Enable,
+            })
+            .unwrap_err();
+        assert!(matches!(e, BackendError::Disconnected { .. }), "{e}");
+    }
+
+    #[test]
+    fn a_clock_jump_is_skipped_not_raced_and_counted() {
+        let clock = Arc::new(ManualClock::new(Timestamp::from_nanos(0)));
+        let mut backend =
+            SimBackend::start(robot(), clock.clone(), SimBackendConfig::default()).unwrap();
+        advance_until(&mut backend, &clock, |_| true);
+        clock.advance_s(10.0);
+        let state = advance_until(&mut backend, &clock, |s| s.received_at.as_secs_f64() > 10.0);
+        assert!(state.received_at.as_secs_f64() < 10.5);
+        assert!(backend.overruns() >= 1);
+    }
+}
