@@ -3,8 +3,8 @@
 //! An open chain is always unknotted; "is there a knot in this rope" means "is the curve
 //! knotted once its ends are joined far away without passing through it". For a viewing
 //! direction `d` the chain is closed by running both ends off to infinity along `d` (toward the
-//! viewer) and joining them there. Projected along `d` the closure is simply one more edge,
-//! from the last point back to the first, that passes OVER everything. The diagram's
+//! viewer) and joining them there. Projected along `d` the closure is a path from the last
+//! point back to the first that passes OVER everything. The diagram's
 //! crossings give the Fox colouring matrix (`2·over − in − out` per crossing, which is the
 //! Alexander matrix at `t = −1`); any first minor's absolute value is the knot determinant
 //! `|Δ(−1)|`: unknot 1, trefoil (a pulled overhand knot) 3, figure-eight 5, cinquefoil 5,
@@ -200,7 +200,7 @@ fn diagram(pts: &[Point3<f64>], d: &Vector3<f64>) -> Option<Projection> {
     let e1 = helper.cross(d).normalize();
     let e2 = d.cross(&e1);
     let n = pts.len();
-    let q: Vec<Point2<f64>> = pts
+    let mut q: Vec<Point2<f64>> = pts
         .iter()
         .map(|p| Point2::new(p.coords.dot(&e1), p.coords.dot(&e2)))
         .collect();
@@ -208,16 +208,31 @@ fn diagram(pts: &[Point3<f64>], d: &Vector3<f64>) -> Option<Projection> {
     let scale = extent(pts);
     const PARAM_TOL: f64 = 1e-9;
     let height_tol = 1e-9 * scale;
-    // Edge k runs from vertex k to vertex k+1 (mod n); edge n−1 is the closure, over all.
-    let edge = |k: usize| (q[k], q[(k + 1) % n]);
-    for k in 0..n {
+    // The closure passes over everything, so in the diagram any path from the last point to
+    // the first will do; two edges via an apex off to one side keep it off the chain's own
+    // line (a straight chain would otherwise overlap its closure), and an apex near the
+    // ends adds few crossings.
+    let (first, last) = (q[0], q[n - 1]);
+    let span = first - last;
+    let side = if span.norm() > 1e-9 * scale {
+        nalgebra::Vector2::new(-span.y, span.x).normalize()
+    } else {
+        nalgebra::Vector2::new(0.6, 0.8)
+    };
+    let lift = 0.618_034 * span.norm() + 1e-3 * scale;
+    q.push(nalgebra::center(&first, &last) + side * lift + span * 0.141_421);
+    // Edge k runs from vertex k to vertex k+1 (mod n+1); edges n−1 and n are the closure.
+    let m = n + 1;
+    let is_closure = |e: usize| e >= n - 1;
+    let edge = |k: usize| (q[k], q[(k + 1) % m]);
+    for k in 0..m {
         let (a, b) = edge(k);
         if (b - a).norm() <= 1e-12 * scale {
             return None;
         }
     }
     // Axis-aligned boxes first: most pairs are far apart.
-    let boxes: Vec<(Point2<f64>, Point2<f64>)> = (0..n)
+    let boxes: Vec<(Point2<f64>, Point2<f64>)> = (0..m)
         .map(|k| {
             let (a, b) = edge(k);
             (a.inf(&b), a.sup(&b))
@@ -225,9 +240,9 @@ fn diagram(pts: &[Point3<f64>], d: &Vector3<f64>) -> Option<Projection> {
         .collect();
     let slack = 1e-9 * scale;
     let mut crossings = Vec::new();
-    for k in 0..n {
-        for l in k + 2..n {
-            if k == 0 && l == n - 1 {
+    for k in 0..m {
+        for l in k + 2..m {
+            if k == 0 && l == m - 1 {
                 continue; // adjacent through vertex 0
             }
             let (bk, bl) = (&boxes[k], &boxes[l]);
@@ -262,7 +277,7 @@ fn diagram(pts: &[Point3<f64>], d: &Vector3<f64>) -> Option<Projection> {
                 continue;
             }
             let height = |e: usize, u: f64| {
-                if e == n - 1 {
+                if is_closure(e) {
                     f64::INFINITY
                 } else {
                     h[e] + (h[e + 1] - h[e]) * u

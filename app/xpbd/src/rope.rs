@@ -4,7 +4,8 @@
 //! distances), bending (the discrete curvature `xᵢ₋₁ − 2xᵢ + xᵢ₊₁` toward zero, a straight rest
 //! shape), grasp attachments, self-collision (capsule against capsule, every pair of
 //! segments far enough apart along the rope that they are not neighbours) and the colliders,
-//! in that order, so contacts have the last word.
+//! in that order, so contacts have the last word. Colliders are also solved right after the
+//! prediction, so the internal constraints start from a contact-free state.
 //!
 //! Collisions with colliders are particle spheres of the rope's radius. Because segments are
 //! at most two radii long, a collider cannot slip between two particles: a capsule of any
@@ -30,11 +31,16 @@ pub struct RopeParams {
     /// Inverse axial stiffness `1/(EA)`, 1/N. Zero is inextensible (as far as the substeps
     /// converge).
     pub stretch_compliance: f64,
-    /// Inverse bending stiffness `1/(EI)`, 1/(N·m²). Nylon 3-0 suture has `EI ≈ 5e-7 N·m²`.
+    /// Inverse bending stiffness `1/(EI)`, 1/(N·m²). The default, `EI = 1e-8 N·m²`, is a
+    /// supple braided thread; nylon 3-0 monofilament (`EI ≈ 5e-7`) springs back hard from
+    /// every loop, and the rest shape is straight, so stiff threads whip about when released
+    /// from a curved pose.
     pub bend_compliance: f64,
     /// Velocity damping rate, 1/s (velocity is scaled by `1 − damping·h` each substep).
     pub damping: f64,
-    /// Substeps per step (>= 1), one constraint iteration each.
+    /// Substeps per step (>= 1), one constraint iteration each. The residual stretch of an
+    /// inextensible rope scales with the square of the substep: a 12 cm rope hanging from
+    /// one end stretches about 0.6% at a 62.5 µs substep (2 ms / 32).
     pub substeps: u32,
     /// Whether segments collide with each other (a knot must not pass through itself).
     pub self_collision: bool,
@@ -53,9 +59,9 @@ impl Default for RopeParams {
     fn default() -> Self {
         Self {
             stretch_compliance: 0.0,
-            bend_compliance: 1e7,
+            bend_compliance: 1e8,
             damping: 1.0,
-            substeps: 16,
+            substeps: 32,
             self_collision: true,
             friction: 0.1,
             mass_per_m: 1e-3,
@@ -212,6 +218,10 @@ impl Rope {
         let count = self.p.len();
         for k in 0..n {
             self.p.predict(h, &gravity, self.params.damping, k, n);
+            // Contacts first as well as last: solved only after the internal constraints,
+            // a contact would keep the downward half of each (momentum-conserving) bending
+            // correction and undo the upward half, pumping energy into a rope on a table.
+            self.p.solve_colliders(colliders, self.radius_m, dt_s, k, n);
             for i in 0..count - 1 {
                 self.p.distance(i, i + 1, self.segment_m, stretch_at);
             }

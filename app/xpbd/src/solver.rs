@@ -132,14 +132,20 @@ impl Particles {
         self.x[j] -= n * (self.w[j] * dl);
     }
 
-    /// `xₐ − 2x_b + x_c = 0` as a vector constraint: the discrete curvature at `b` of a
-    /// straight rest shape. Linear, so it needs no normalisation and never divides by zero.
+    /// `xₐ − 2x_b + x_c = 0` across the chord as a vector constraint: the discrete curvature at
+    /// `b` of a straight rest shape. With the chord direction frozen it is linear, so it needs
+    /// no normalisation and never divides by zero.
     pub fn curvature(&mut self, a: usize, b: usize, c: usize, alpha_tilde: f64) {
         let wsum = self.w[a] + 4.0 * self.w[b] + self.w[c];
         if wsum <= 0.0 {
             return;
         }
-        let d = (self.x[a] - self.x[b]) + (self.x[c] - self.x[b]);
+        let mut d = (self.x[a] - self.x[b]) + (self.x[c] - self.x[b]);
+        // Only the part across the chord a–c bends; the part along it is uneven spacing,
+        // which is the distance constraints' business (fighting them makes a stiff rope jitter).
+        if let Some(t) = (self.x[c] - self.x[a]).try_normalize(1e-15) {
+            d -= t * t.dot(&d);
+        }
         let dl = d * (-1.0 / (wsum + alpha_tilde));
         self.x[a] += dl * self.w[a];
         self.x[b] -= dl * (2.0 * self.w[b]);

@@ -259,6 +259,8 @@ impl TissuePad {
         let radius = 0.5 * self.params.thickness_m;
         for k in 0..n {
             self.p.predict(h, &gravity, self.params.damping, k, n);
+            // Contacts before and after the internal constraints (see the rope for why).
+            self.p.solve_colliders(colliders, radius, dt_s, k, n);
             for l in &self.links {
                 let at = if l.shear { shear_at } else { stretch_at };
                 self.p.distance(l.i, l.j, l.rest_m, at);
