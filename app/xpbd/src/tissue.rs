@@ -48,7 +48,8 @@ pub struct TissueParams {
     pub density_kg_m3: f64,
     /// Membrane compliance `1/(E·t)`, m/N (E ≈ 50 kPa, t = 2.5 mm give 8e-3).
     pub stretch_compliance: f64,
-    /// Compliance of the diagonal springs, m/N.
+    /// Compliance of the diagonal springs, m/N. Crossed diagonals also resist folds along a
+    /// diagonal, so they are kept softer than the membrane.
     pub shear_compliance: f64,
     /// Inverse plate bending stiffness `1/D` with `D = E t³/12`, 1/(N·m).
     pub bend_compliance: f64,
@@ -71,7 +72,7 @@ impl Default for TissueParams {
             thickness_m: 0.0025,
             density_kg_m3: 1000.0,
             stretch_compliance: 8e-3,
-            shear_compliance: 1.6e-2,
+            shear_compliance: 4e-2,
             bend_compliance: 1.5e4,
             damping: 2.0,
             substeps: 16,
