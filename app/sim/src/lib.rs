@@ -8,6 +8,7 @@
 pub mod arm;
 pub mod backend;
 pub mod cameras;
+pub mod config;
 pub mod dvrk_data;
 pub mod error_model;
 pub mod kinematics;
