@@ -260,7 +260,7 @@ impl Collider {
     }
 
     /// The reference point angular velocity is taken about.
-    fn reference_point(&self) -> Point3<f64> {
+    pub(crate) fn reference_point(&self) -> Point3<f64> {
         match self {
             Self::Plane {
                 normal, offset_m, ..
@@ -341,42 +341,180 @@ fn box_distance(q: &Vector3<f64>, h: &Vector3<f64>) -> (f64, Vector3<f64>) {
     (-best, n)
 }
 
-/// Pushes particle `x` (radius `radius_m`, start-of-substep position `x_prev`) out of
-/// `collider` and applies Coulomb friction to its motion relative to the surface.
-///
-/// `sweep_s` is how long before the end of the step this substep ends: the shape is moved
-/// back by `velocity · sweep_s`. `h_s` is the substep. Returns whether it touched.
-pub(crate) fn project_particle(
-    collider: &Collider,
-    x: &mut Point3<f64>,
-    x_prev: &Point3<f64>,
-    radius_m: f64,
-    sweep_s: f64,
-    h_s: f64,
-) -> bool {
-    // Querying the swept-back shape at p is querying the end-of-step shape at p + v·sweep.
-    let shift = collider.surface().velocity_m_s * sweep_s;
-    let q = *x + shift;
-    let Some(contact) = collider.contact(&q, radius_m) else {
-        return false;
-    };
-    let n = contact.normal;
-    *x += n * contact.depth_m;
-    let mu = collider.surface().friction;
-    if mu > 0.0 {
-        // Motion over the substep relative to the surface, tangential part.
-        let surface_motion = collider.surface_velocity(&q) * h_s;
-        let rel = (*x - x_prev) - surface_motion;
-        let tangential = rel - n * n.dot(&rel);
-        let t_len = tangential.norm();
-        let limit = mu * contact.depth_m;
-        if t_len > 0.0 {
-            // Static friction cancels the slip; kinetic removes what the cone allows.
-            let scale = if t_len <= limit { 1.0 } else { limit / t_len };
-            *x -= tangential * scale;
+/// A collider readied for many queries in one step: unit normals, capsule axes and the
+/// reference point computed once.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Prepared {
+    shape: PreparedShape,
+    velocity_m_s: Vector3<f64>,
+    angular_velocity_rad_s: Vector3<f64>,
+    reference: Point3<f64>,
+    friction: f64,
+    spinning: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum PreparedShape {
+    Plane {
+        normal: Vector3<f64>,
+        offset_m: f64,
+    },
+    Ball {
+        center: Point3<f64>,
+        radius_m: f64,
+    },
+    Capsule {
+        a: Point3<f64>,
+        ab: Vector3<f64>,
+        inv_len2: f64,
+        radius_m: f64,
+    },
+    Box {
+        world_from_box: Isometry3<f64>,
+        half_extents_m: Vector3<f64>,
+    },
+}
+
+impl Prepared {
+    /// Readies a validated collider.
+    pub fn new(c: &Collider) -> Self {
+        let shape = match *c {
+            Collider::Plane {
+                normal, offset_m, ..
+            } => PreparedShape::Plane {
+                normal: normal / normal.norm(),
+                offset_m,
+            },
+            Collider::Sphere {
+                center, radius_m, ..
+            } => PreparedShape::Ball { center, radius_m },
+            Collider::Capsule { a, b, radius_m, .. } => {
+                let ab = b - a;
+                let len2 = ab.norm_squared();
+                if len2 > 0.0 {
+                    PreparedShape::Capsule {
+                        a,
+                        ab,
+                        inv_len2: 1.0 / len2,
+                        radius_m,
+                    }
+                } else {
+                    PreparedShape::Ball {
+                        center: a,
+                        radius_m,
+                    }
+                }
+            }
+            Collider::Box {
+                world_from_box,
+                half_extents_m,
+                ..
+            } => PreparedShape::Box {
+                world_from_box,
+                half_extents_m,
+            },
+        };
+        let s = c.surface();
+        Self {
+            shape,
+            velocity_m_s: s.velocity_m_s,
+            angular_velocity_rad_s: s.angular_velocity_rad_s,
+            reference: c.reference_point(),
+            friction: s.friction,
+            spinning: s.angular_velocity_rad_s.norm_squared() > 0.0,
         }
     }
-    true
+
+    /// Penetration depth of a sphere of radius `radius_m` at `p` and the outward normal.
+    #[inline]
+    fn contact(&self, p: &Point3<f64>, radius_m: f64) -> Option<(f64, Vector3<f64>)> {
+        let (d, n) = match &self.shape {
+            PreparedShape::Plane { normal, offset_m } => {
+                let d = normal.dot(&p.coords) - offset_m;
+                if d >= radius_m {
+                    return None;
+                }
+                (d, *normal)
+            }
+            PreparedShape::Ball {
+                center,
+                radius_m: r,
+            } => {
+                let v = p - center;
+                let reach = r + radius_m;
+                if v.norm_squared() >= reach * reach {
+                    return None;
+                }
+                point_distance(p, center, *r)
+            }
+            PreparedShape::Capsule {
+                a,
+                ab,
+                inv_len2,
+                radius_m: r,
+            } => {
+                let t = ((p - a).dot(ab) * inv_len2).clamp(0.0, 1.0);
+                let q = a + ab * t;
+                let reach = r + radius_m;
+                if (p - q).norm_squared() >= reach * reach {
+                    return None;
+                }
+                point_distance(p, &q, *r)
+            }
+            PreparedShape::Box {
+                world_from_box,
+                half_extents_m,
+            } => {
+                let q = world_from_box.inverse_transform_point(p);
+                let (d, n_local) = box_distance(&q.coords, half_extents_m);
+                (d, world_from_box.rotation * n_local)
+            }
+        };
+        let depth = radius_m - d;
+        (depth > 0.0).then_some((depth, n))
+    }
+
+    /// Pushes particle `x` (radius `radius_m`, start-of-substep position `x_prev`) out and
+    /// applies Coulomb friction to its motion relative to the surface.
+    ///
+    /// `sweep_s` is how long before the end of the step this substep ends: the shape is
+    /// moved back by `velocity · sweep_s`. `h_s` is the substep. Returns whether it touched.
+    #[inline]
+    pub fn project(
+        &self,
+        x: &mut Point3<f64>,
+        x_prev: &Point3<f64>,
+        radius_m: f64,
+        sweep_s: f64,
+        h_s: f64,
+    ) -> bool {
+        // Querying the swept-back shape at p is querying the end-of-step shape at p + v·sweep.
+        let q = *x + self.velocity_m_s * sweep_s;
+        let Some((depth, n)) = self.contact(&q, radius_m) else {
+            return false;
+        };
+        *x += n * depth;
+        if self.friction > 0.0 {
+            // Motion over the substep relative to the surface, tangential part.
+            let mut surface_v = self.velocity_m_s;
+            if self.spinning {
+                surface_v += self.angular_velocity_rad_s.cross(&(q - self.reference));
+            }
+            let rel = (*x - x_prev) - surface_v * h_s;
+            let tangential = rel - n * n.dot(&rel);
+            let t2 = tangential.norm_squared();
+            let limit = self.friction * depth;
+            if t2 > 0.0 {
+                // Static friction cancels the slip; kinetic removes what the cone allows.
+                if t2 <= limit * limit {
+                    *x -= tangential;
+                } else {
+                    *x -= tangential * (limit / t2.sqrt());
+                }
+            }
+        }
+        true
+    }
 }
 
 #[cfg(test)]
@@ -408,12 +546,44 @@ mod tests {
         let plane = Collider::plane(Vector3::z(), 0.0).with_friction(1.0);
         let prev = Point3::new(0.0, 0.0, 0.0009);
         let mut x = Point3::new(1e-6, 0.0, 0.0008);
-        assert!(project_particle(&plane, &mut x, &prev, 0.001, 0.0, 1e-4));
+        assert!(Prepared::new(&plane).project(&mut x, &prev, 0.001, 0.0, 1e-4));
         assert!((x.z - 0.001).abs() < 1e-15);
         assert!(
             x.x.abs() < 1e-15,
             "static friction should cancel slip, x = {x}"
         );
+    }
+
+    #[test]
+    fn prepared_contacts_match_signed_distance() {
+        let shapes = [
+            Collider::plane(Vector3::new(0.0, 0.0, 2.0), 0.1),
+            Collider::sphere(Point3::new(0.1, 0.0, 0.0), 0.05),
+            Collider::capsule(Point3::origin(), Point3::new(0.0, 0.1, 0.0), 0.02),
+            Collider::capsule(Point3::origin(), Point3::origin(), 0.02),
+            Collider::cuboid(
+                Isometry3::new(Vector3::new(0.0, 0.0, 0.1), Vector3::new(0.3, 0.2, 0.1)),
+                Vector3::new(0.05, 0.02, 0.03),
+            ),
+        ];
+        for c in &shapes {
+            let prepared = Prepared::new(c);
+            for k in 0..200 {
+                let f = f64::from(k);
+                let p = Point3::new(
+                    (f * 0.37).sin() * 0.15,
+                    (f * 0.91).cos() * 0.15,
+                    (f * 0.13).sin() * 0.15,
+                );
+                let (d, n) = c.signed_distance(&p);
+                match prepared.contact(&p, 0.01) {
+                    Some((depth, m)) => {
+                        assert!((depth - (0.01 - d)).abs() < 1e-12 && (m - n).norm() < 1e-12);
+                    }
+                    None => assert!(d >= 0.01 - 1e-12, "{c:?} at {p}: {d}"),
+                }
+            }
+        }
     }
 
     #[test]

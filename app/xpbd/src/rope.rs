@@ -15,7 +15,7 @@ use nalgebra::{Point3, Vector3};
 
 use crate::XpbdError;
 use crate::attach::{AttachmentId, check_point};
-use crate::collide::Collider;
+use crate::collide::{Collider, Prepared};
 use crate::solver::{Particles, check_step, non_negative, positive};
 
 /// The most particles a rope may have.
@@ -107,9 +107,13 @@ pub struct Rope {
     segment_m: f64,
     /// Segments `i` and `j` collide only when `|i − j| >= skip`.
     skip: usize,
-    // Reused buffers of the self-collision broad phase.
+    // Self-collision broad phase: reused buffers, the candidate pairs and the positions they
+    // were found at (`None`: find them again).
     cells: Vec<(i64, i64, i64, u32)>,
     pairs: Vec<(u32, u32)>,
+    broad_x: Option<Vec<Point3<f64>>>,
+    /// The step's colliders, readied (kept to reuse the allocation).
+    prepared: Vec<Prepared>,
 }
 
 impl Rope {
@@ -197,6 +201,8 @@ impl Rope {
             skip,
             cells: Vec::new(),
             pairs: Vec::new(),
+            broad_x: None,
+            prepared: Vec::new(),
         })
     }
 
@@ -208,7 +214,9 @@ impl Rope {
         gravity: Vector3<f64>,
         colliders: &[Collider],
     ) -> Result<(), XpbdError> {
-        check_step(dt_s, &gravity, colliders)?;
+        check_step(dt_s, &gravity, colliders, &mut self.prepared)?;
+        // Taken out for the step (and put back after) so `self` stays borrowable.
+        let colliders = std::mem::take(&mut self.prepared);
         let n = self.params.substeps;
         let h = dt_s / f64::from(n);
         let h2 = h * h;
@@ -221,30 +229,68 @@ impl Rope {
             // Contacts first as well as last: solved only after the internal constraints,
             // a contact would keep the downward half of each (momentum-conserving) bending
             // correction and undo the upward half, pumping energy into a rope on a table.
-            self.p.solve_colliders(colliders, self.radius_m, dt_s, k, n);
+            self.p
+                .solve_colliders(&colliders, self.radius_m, dt_s, k, n);
+            // Stretch in order along the rope: it converges best that way. Bending in three
+            // interleaved passes: triples three apart share no particle, so the processor can
+            // overlap them instead of waiting on each one's result.
             for i in 0..count - 1 {
                 self.p.distance(i, i + 1, self.segment_m, stretch_at);
             }
-            for i in 1..count - 1 {
-                self.p.curvature(i - 1, i, i + 1, bend_at);
+            for first in 1..4 {
+                for i in (first..count - 1).step_by(3) {
+                    self.p.curvature(i - 1, i, i + 1, bend_at);
+                }
             }
             self.p.solve_attachments(attach_at, k, n);
             if self.params.self_collision {
                 self.self_collide();
             }
-            self.p.solve_colliders(colliders, self.radius_m, dt_s, k, n);
+            self.p
+                .solve_colliders(&colliders, self.radius_m, dt_s, k, n);
             self.p.update_velocities(h);
         }
         self.p.end_step();
+        self.prepared = colliders;
         Ok(())
     }
 
-    /// Finds segment pairs whose capsules (inflated by a small margin) may touch, through a
+    /// Slack of the broad phase, m: pairs are found with boxes inflated by `r + slack/2`, and
+    /// stay valid until some particle has moved `slack/2` from where they were found.
+    fn broad_slack_m(&self) -> f64 {
+        self.radius_m
+    }
+
+    /// Whether the candidate pairs still cover every pair that can touch: apart from a common
+    /// translation no particle has moved more than half the slack since they were found (so no
+    /// two segments can have closed in by more than the slack).
+    fn broad_phase_valid(&self) -> bool {
+        let Some(then) = &self.broad_x else {
+            return false;
+        };
+        // A common translation moves no pair closer, so it is taken out first.
+        let n = self.p.x.len() as f64;
+        let shift = self
+            .p
+            .x
+            .iter()
+            .zip(then)
+            .fold(Vector3::zeros(), |acc, (now, then)| acc + (now - then))
+            / n;
+        let limit = 0.25 * self.broad_slack_m() * self.broad_slack_m();
+        self.p
+            .x
+            .iter()
+            .zip(then)
+            .all(|(now, then)| (now - then - shift).norm_squared() < limit)
+    }
+
+    /// Finds segment pairs whose capsules, inflated by half the slack, may touch, through a
     /// uniform grid with cells as large as the largest segment box, so each segment lands in
     /// at most eight cells. Sorting keeps the pair order, and so the result, deterministic.
     fn broad_phase(&mut self) {
         let x = &self.p.x;
-        let reach = self.radius_m * 1.1;
+        let reach = self.radius_m + 0.5 * self.broad_slack_m();
         let mut cell = 0.0_f64;
         for s in x.windows(2) {
             let d = s[1] - s[0];
@@ -295,16 +341,28 @@ impl Rope {
         }
         self.pairs.sort_unstable();
         self.pairs.dedup();
+        match &mut self.broad_x {
+            Some(then) => then.copy_from_slice(x),
+            None => self.broad_x = Some(x.clone()),
+        }
     }
 
     /// One pass of capsule–capsule contacts (hard constraints) with friction.
     fn self_collide(&mut self) {
-        self.broad_phase();
+        if !self.broad_phase_valid() {
+            self.broad_phase();
+        }
         let contact = 2.0 * self.radius_m;
         let mu = self.params.friction;
         let p = &mut self.p;
         for &(i, j) in &self.pairs {
             let (a, b, c, d) = (i as usize, i as usize + 1, j as usize, j as usize + 1);
+            // Bounding spheres first: most candidates are not touching.
+            let reach = 0.5 * ((p.x[b] - p.x[a]).norm() + (p.x[d] - p.x[c]).norm()) + contact;
+            let mid = (p.x[a].coords + p.x[b].coords - p.x[c].coords - p.x[d].coords) * 0.5;
+            if mid.norm_squared() >= reach * reach {
+                continue;
+            }
             let (s, t) = closest_segment_params(&p.x[a], &p.x[b], &p.x[c], &p.x[d]);
             let pa = p.x[a] + (p.x[b] - p.x[a]) * s;
             let pc = p.x[c] + (p.x[d] - p.x[c]) * t;
@@ -391,6 +449,7 @@ impl Rope {
     /// Turns self-collision on or off.
     pub fn set_self_collision(&mut self, on: bool) {
         self.params.self_collision = on;
+        self.broad_x = None;
     }
 
     /// Pins `particle` to the kinematic point `world` (it moves there over the next step,
@@ -454,6 +513,7 @@ impl Rope {
         }
         self.p.x.copy_from_slice(points);
         self.p.x_prev.copy_from_slice(points);
+        self.broad_x = None;
         self.p.v.fill(Vector3::zeros());
         Ok(())
     }

@@ -7,7 +7,7 @@ use nalgebra::{Point3, Vector3};
 
 use crate::XpbdError;
 use crate::attach::{Attachments, check_point};
-use crate::collide::{Collider, project_particle};
+use crate::collide::{Collider, Prepared};
 
 /// A kinematic pin: the particle moves from `from` to `to` over the step.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -116,6 +116,7 @@ impl Particles {
     }
 
     /// `|xᵢ − xⱼ| = rest`.
+    #[inline]
     pub fn distance(&mut self, i: usize, j: usize, rest_m: f64, alpha_tilde: f64) {
         let wsum = self.w[i] + self.w[j];
         if wsum <= 0.0 {
@@ -135,6 +136,7 @@ impl Particles {
     /// `xₐ − 2x_b + x_c = 0` across the chord as a vector constraint: the discrete curvature at
     /// `b` of a straight rest shape. With the chord direction frozen it is linear, so it needs
     /// no normalisation and never divides by zero.
+    #[inline]
     pub fn curvature(&mut self, a: usize, b: usize, c: usize, alpha_tilde: f64) {
         let wsum = self.w[a] + 4.0 * self.w[b] + self.w[c];
         if wsum <= 0.0 {
@@ -143,8 +145,10 @@ impl Particles {
         let mut d = (self.x[a] - self.x[b]) + (self.x[c] - self.x[b]);
         // Only the part across the chord a–c bends; the part along it is uneven spacing,
         // which is the distance constraints' business (fighting them makes a stiff rope jitter).
-        if let Some(t) = (self.x[c] - self.x[a]).try_normalize(1e-15) {
-            d -= t * t.dot(&d);
+        let chord = self.x[c] - self.x[a];
+        let len2 = chord.norm_squared();
+        if len2 > 0.0 {
+            d -= chord * (chord.dot(&d) / len2);
         }
         let dl = d * (-1.0 / (wsum + alpha_tilde));
         self.x[a] += dl * self.w[a];
@@ -170,7 +174,7 @@ impl Particles {
     /// Every free particle against every collider; the shapes swept back to substep `k` of `n`.
     pub fn solve_colliders(
         &mut self,
-        colliders: &[Collider],
+        colliders: &[Prepared],
         radius_m: f64,
         dt_s: f64,
         k: u32,
@@ -186,7 +190,7 @@ impl Particles {
                 continue;
             }
             for c in colliders {
-                project_particle(c, &mut self.x[i], &self.x_prev[i], radius_m, sweep, h);
+                c.project(&mut self.x[i], &self.x_prev[i], radius_m, sweep, h);
             }
         }
     }
@@ -204,11 +208,12 @@ impl Particles {
     }
 }
 
-/// Checks a step's arguments.
+/// Checks a step's arguments and readies the colliders into `prepared`.
 pub(crate) fn check_step(
     dt_s: f64,
     gravity: &Vector3<f64>,
     colliders: &[Collider],
+    prepared: &mut Vec<Prepared>,
 ) -> Result<(), XpbdError> {
     if !(dt_s > 0.0 && dt_s.is_finite()) {
         return Err(XpbdError::InvalidParameter {
@@ -223,6 +228,8 @@ pub(crate) fn check_step(
     for (i, c) in colliders.iter().enumerate() {
         c.validate(i)?;
     }
+    prepared.clear();
+    prepared.extend(colliders.iter().map(Prepared::new));
     Ok(())
 }
 

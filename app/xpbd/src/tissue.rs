@@ -10,7 +10,7 @@ use nalgebra::{Isometry3, Point3, Vector2, Vector3};
 
 use crate::XpbdError;
 use crate::attach::AttachmentId;
-use crate::collide::Collider;
+use crate::collide::{Collider, Prepared};
 use crate::solver::{Particles, check_step, non_negative, positive};
 
 /// The most particles a pad may have.
@@ -141,6 +141,8 @@ pub struct TissuePad {
     /// Bending triples `(a, b, c)` along rows and columns.
     bends: Vec<(usize, usize, usize)>,
     spacing_m: f64,
+    /// The step's colliders, readied (kept to reuse the allocation).
+    prepared: Vec<Prepared>,
 }
 
 impl TissuePad {
@@ -172,53 +174,64 @@ impl TissuePad {
                 }
             }
         }
-        let mut links = Vec::new();
+        // Constraints are grouped so that none in a group shares a particle with another of
+        // the same group (a graph colouring of the grid): the processor can then overlap them,
+        // and the Gauss–Seidel order is fixed and symmetric.
+        let mut links: Vec<(usize, Link)> = Vec::new();
         let diag = dx.hypot(dy);
         for j in 0..ny {
             for i in 0..nx {
                 if i + 1 < nx {
-                    links.push(Link {
+                    let link = Link {
                         i: idx(i, j),
                         j: idx(i + 1, j),
                         rest_m: dx,
                         shear: false,
-                    });
+                    };
+                    links.push((i % 2, link));
                 }
                 if j + 1 < ny {
-                    links.push(Link {
+                    let link = Link {
                         i: idx(i, j),
                         j: idx(i, j + 1),
                         rest_m: dy,
                         shear: false,
-                    });
+                    };
+                    links.push((2 + j % 2, link));
                 }
                 if i + 1 < nx && j + 1 < ny {
-                    links.push(Link {
-                        i: idx(i, j),
-                        j: idx(i + 1, j + 1),
-                        rest_m: diag,
-                        shear: true,
-                    });
-                    links.push(Link {
-                        i: idx(i + 1, j),
-                        j: idx(i, j + 1),
-                        rest_m: diag,
-                        shear: true,
-                    });
+                    // Both diagonals of a cell are disjoint; cells of equal parity share nothing.
+                    let colour = 4 + i % 2 + 2 * (j % 2);
+                    for (a, b) in [
+                        (idx(i, j), idx(i + 1, j + 1)),
+                        (idx(i + 1, j), idx(i, j + 1)),
+                    ] {
+                        let link = Link {
+                            i: a,
+                            j: b,
+                            rest_m: diag,
+                            shear: true,
+                        };
+                        links.push((colour, link));
+                    }
                 }
             }
         }
-        let mut bends = Vec::new();
+        links.sort_by_key(|(colour, _)| *colour);
+        let links: Vec<Link> = links.into_iter().map(|(_, l)| l).collect();
+        let mut bends: Vec<(usize, (usize, usize, usize))> = Vec::new();
         for j in 0..ny {
             for i in 1..nx - 1 {
-                bends.push((idx(i - 1, j), idx(i, j), idx(i + 1, j)));
+                bends.push((i % 3, (idx(i - 1, j), idx(i, j), idx(i + 1, j))));
             }
         }
         for j in 1..ny - 1 {
             for i in 0..nx {
-                bends.push((idx(i, j - 1), idx(i, j), idx(i, j + 1)));
+                bends.push((3 + j % 3, (idx(i, j - 1), idx(i, j), idx(i, j + 1))));
             }
         }
+        bends.sort_by_key(|(colour, _)| *colour);
+        let bends: Vec<(usize, usize, usize)> = bends.into_iter().map(|(_, b)| b).collect();
         let mut p = Particles::new(x, &mass);
         for edge in &params.pinned_edges {
             let members: Vec<usize> = match edge {
@@ -235,6 +248,7 @@ impl TissuePad {
         Ok(Self {
             p,
             spacing_m: dx.max(dy),
+            prepared: Vec::new(),
             params,
             links,
             bends,
@@ -249,7 +263,9 @@ impl TissuePad {
         gravity: Vector3<f64>,
         colliders: &[Collider],
     ) -> Result<(), XpbdError> {
-        check_step(dt_s, &gravity, colliders)?;
+        check_step(dt_s, &gravity, colliders, &mut self.prepared)?;
+        // Taken out for the step (and put back after) so `self` stays borrowable.
+        let colliders = std::mem::take(&mut self.prepared);
         let n = self.params.substeps;
         let h = dt_s / f64::from(n);
         let h2 = h * h;
@@ -261,7 +277,7 @@ impl TissuePad {
         for k in 0..n {
             self.p.predict(h, &gravity, self.params.damping, k, n);
             // Contacts before and after the internal constraints (see the rope for why).
-            self.p.solve_colliders(colliders, radius, dt_s, k, n);
+            self.p.solve_colliders(&colliders, radius, dt_s, k, n);
             for l in &self.links {
                 let at = if l.shear { shear_at } else { stretch_at };
                 self.p.distance(l.i, l.j, l.rest_m, at);
@@ -270,10 +286,11 @@ impl TissuePad {
                 self.p.curvature(a, b, c, bend_at);
             }
             self.p.solve_attachments(attach_at, k, n);
-            self.p.solve_colliders(colliders, radius, dt_s, k, n);
+            self.p.solve_colliders(&colliders, radius, dt_s, k, n);
             self.p.update_velocities(h);
         }
         self.p.end_step();
+        self.prepared = colliders;
         Ok(())
     }
 
