@@ -69,7 +69,7 @@ fn bench(c: &mut Criterion) {
     c.bench_function("tissue_16x16_step_2ms", |b| {
         b.iter(|| {
             pad.step(black_box(DT_S), gravity(), &[table(), ball])
-                .unwrap()
+                .unwrap();
         });
     });
 

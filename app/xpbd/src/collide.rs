@@ -195,13 +195,13 @@ impl Collider {
                 if !finite_v(&center.coords) {
                     return bad("non-finite sphere center".into());
                 }
-                check_radius(*radius_m).or_else(|r| bad(r))?;
+                check_radius(*radius_m).or_else(bad)?;
             }
             Self::Capsule { a, b, radius_m, .. } => {
                 if !finite_v(&a.coords) || !finite_v(&b.coords) {
                     return bad("non-finite capsule end".into());
                 }
-                check_radius(*radius_m).or_else(|r| bad(r))?;
+                check_radius(*radius_m).or_else(bad)?;
             }
             Self::Box {
                 world_from_box,

@@ -1,4 +1,6 @@
 //! The knot check on parametric curves with known knot types.
+// Test helpers outside #[test] functions unwrap and print too.
+#![allow(clippy::unwrap_used, clippy::print_stdout)]
 
 use std::f64::consts::{PI, TAU};
 

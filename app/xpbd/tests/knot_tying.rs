@@ -15,6 +15,8 @@
 //! spans cut the corners of the path, catch on the loop and the end never passes through.
 //! Driving only the end (one grasp) cannot work in zero gravity: the trailing rope cuts
 //! straight across to it instead of following its path.
+// Test helpers outside #[test] functions unwrap and print too.
+#![allow(clippy::unwrap_used, clippy::print_stdout)]
 
 use nalgebra::{Point3, Vector3};
 use srt_xpbd::{AttachmentId, Rope, RopeParams, knot_report};

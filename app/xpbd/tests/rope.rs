@@ -1,4 +1,6 @@
 //! Rope behaviour: stretch under gravity, contact, self-collision, tools, grasps, determinism.
+// Test helpers outside #[test] functions unwrap and print too.
+#![allow(clippy::unwrap_used, clippy::print_stdout)]
 
 use nalgebra::{Point3, Vector3};
 use proptest::prelude::*;
@@ -192,9 +194,9 @@ fn rope_dragged_across_itself_does_not_pass_through() {
     let start = rope.positions()[end];
     rope.attach(grip, end, start).unwrap();
     let mut worst = f64::INFINITY;
-    let steps = 750; // 1.5 s: 2 cm across at 1.33 cm/s
+    let steps: u32 = 750; // 1.5 s: 2 cm across at 1.33 cm/s
     for s in 1..=steps {
-        let f = s as f64 / steps as f64;
+        let f = f64::from(s) / f64::from(steps);
         let target = start + Vector3::new(-0.02, -0.02, 0.0) * f;
         rope.move_attachment(grip, target).unwrap();
         rope.step(DT_S, gravity(), &[table()]).unwrap();
@@ -220,10 +222,10 @@ fn moving_capsule_pushes_the_rope() {
     );
     let tool_radius = 0.0015;
     let speed = 0.02; // m/s along +y
-    let steps = 500; // 1 s
+    let steps: u32 = 500; // 1 s
     let mut tool = Collider::capsule(Point3::origin(), Point3::origin(), tool_radius);
     for s in 1..=steps {
-        let y = -0.01 + speed * s as f64 * DT_S;
+        let y = -0.01 + speed * f64::from(s) * DT_S;
         tool = Collider::Capsule {
             a: Point3::new(0.04, y, 0.0),
             b: Point3::new(0.04, y, 0.01),
@@ -270,10 +272,10 @@ fn attachment_drags_a_particle_and_the_rope_follows() {
     let start = rope.positions()[n - 1];
     rope.attach(grip, n - 1, start).unwrap();
     // Lift 1 cm and pull 4 cm along +x over 1 s.
-    let steps = 500;
+    let steps: u32 = 500;
     let mut worst_lag = 0.0_f64;
     for s in 1..=steps {
-        let f = s as f64 / steps as f64;
+        let f = f64::from(s) / f64::from(steps);
         let target = start + Vector3::new(0.04 * f, 0.0, 0.01 * f);
         rope.move_attachment(grip, target).unwrap();
         rope.step(DT_S, gravity(), &[table()]).unwrap();
@@ -302,8 +304,8 @@ fn scene(self_collision: bool) -> Vec<Point3<f64>> {
     rope.attach(AttachmentId(0), 0, Point3::new(0.0, 0.0, 0.01))
         .unwrap();
     let ball = Collider::sphere(Point3::new(0.03, 0.0, 0.0), 0.004);
-    for s in 0..200 {
-        let t = Point3::new(0.0, 0.01 * (s as f64 * 0.05).sin(), 0.01);
+    for s in 0..200_u32 {
+        let t = Point3::new(0.0, 0.01 * (f64::from(s) * 0.05).sin(), 0.01);
         rope.move_attachment(AttachmentId(0), t).unwrap();
         rope.step(DT_S, gravity(), &[table(), ball]).unwrap();
     }

@@ -1,4 +1,6 @@
 //! Tissue pad behaviour: size under gravity, lifting a corner, resting on the table.
+// Test helpers outside #[test] functions unwrap and print too.
+#![allow(clippy::unwrap_used, clippy::print_stdout)]
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use srt_xpbd::{AttachmentId, Collider, PadEdge, TissuePad, TissueParams};
@@ -101,9 +103,9 @@ fn lifting_a_corner_raises_it_and_its_neighbours() {
     let corner = pad.corner_indices()[0];
     let grip = AttachmentId(7);
     pad.attach(grip, corner, rest[corner]).unwrap();
-    let steps = 250; // lift 2 cm over 0.5 s
+    let steps: u32 = 250; // lift 2 cm over 0.5 s
     for s in 1..=steps {
-        let target = rest[corner] + Vector3::new(0.0, 0.0, 0.02 * s as f64 / steps as f64);
+        let target = rest[corner] + Vector3::new(0.0, 0.0, 0.02 * f64::from(s) / f64::from(steps));
         pad.move_attachment(grip, target).unwrap();
         pad.step(DT_S, gravity(), &[table()]).unwrap();
     }
