@@ -52,6 +52,16 @@ pub enum XpbdError {
     /// A vector or point argument that was NaN or infinite.
     #[error("non-finite {0}")]
     NonFinite(&'static str),
+    /// A slice of the wrong length (for example positions for a rope of another size).
+    #[error("{what} needs {expected} values, got {got}")]
+    WrongCount {
+        /// What was being set.
+        what: &'static str,
+        /// How many it needs.
+        expected: usize,
+        /// How many it got.
+        got: usize,
+    },
     /// A particle index past the end.
     #[error("particle index {index} out of range (have {count} particles)")]
     ParticleOutOfRange {

@@ -502,9 +502,9 @@ impl Rope {
     /// Sets every particle's position (velocities zeroed), for resets; the count must match.
     pub fn set_positions(&mut self, points: &[Point3<f64>]) -> Result<(), XpbdError> {
         if points.len() != self.p.len() {
-            return Err(XpbdError::TooFewPoints {
+            return Err(XpbdError::WrongCount {
                 what: "set_positions",
-                min: self.p.len(),
+                expected: self.p.len(),
                 got: points.len(),
             });
         }

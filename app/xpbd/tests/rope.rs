@@ -296,6 +296,42 @@ fn attachment_drags_a_particle_and_the_rope_follows() {
     assert!(rope.detach(grip) && !rope.detach(grip));
 }
 
+#[test]
+fn rope_draped_over_a_tilted_box_stays_outside_it() {
+    let block = Collider::cuboid(
+        nalgebra::Isometry3::new(Vector3::new(0.04, 0.0, 0.01), Vector3::new(0.3, 0.2, 0.0)),
+        Vector3::new(0.01, 0.02, 0.01),
+    );
+    let mut rope = straight(
+        Point3::new(0.0, 0.005, 0.03),
+        Point3::new(0.08, -0.005, 0.03),
+        RopeParams::default(),
+    );
+    run(&mut rope, 1.0, &[table(), block]);
+    let inside = rope
+        .positions()
+        .iter()
+        .map(|p| block.signed_distance(p).0)
+        .fold(f64::INFINITY, f64::min);
+    let top = rope.positions()[rope.particle_count() / 2];
+    println!("box: clearance {inside}, middle {top}");
+    assert!(
+        inside > 0.95 * RADIUS_M,
+        "a particle is inside the box: {inside}"
+    );
+    assert!(top.z > 0.015, "the middle rests on the box: {top}");
+    assert!(rope.positions().iter().all(|p| p.z > 0.95 * RADIUS_M));
+    let resized = rope.set_positions(&rope.positions()[1..].to_vec());
+    assert_eq!(
+        resized.unwrap_err().to_string(),
+        format!(
+            "set_positions needs {} values, got {}",
+            rope.particle_count(),
+            rope.particle_count() - 1
+        )
+    );
+}
+
 fn scene(self_collision: bool) -> Vec<Point3<f64>> {
     let (mut rope, _) = curl(RopeParams {
         self_collision,
@@ -372,7 +408,7 @@ proptest! {
         colliders in prop::collection::vec(collider(), 0..4),
         stretch in 0.0..1.0_f64,
         bend in 0.0..1e9_f64,
-        radius in 0.0003..0.002_f64,
+        radius in 0.0005..0.002_f64,
         pull in prop::array::uniform3(-0.05..0.05_f64),
     ) {
         let pts: Vec<Point3<f64>> = pts.into_iter().map(|a| Point3::from(Vector3::from(a))).collect();

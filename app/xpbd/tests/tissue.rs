@@ -3,6 +3,7 @@
 #![allow(clippy::unwrap_used, clippy::print_stdout)]
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use proptest::prelude::*;
 use srt_xpbd::{AttachmentId, Collider, PadEdge, TissuePad, TissueParams};
 
 const DT_S: f64 = 0.002;
@@ -243,4 +244,40 @@ fn tissue_steps_are_deterministic() {
             .collect::<Vec<_>>()
     };
     assert_eq!(go(), go());
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(16))]
+
+    #[test]
+    fn pad_never_goes_nan(
+        grid in (2..9_usize, 2..9_usize),
+        pull in prop::array::uniform3(-0.05..0.05_f64),
+        ball in prop::array::uniform3(-0.03..0.03_f64),
+        radius in 0.0..0.02_f64,
+        stretch in 0.0..1.0_f64,
+        bend in 0.0..1e8_f64,
+        edges in prop::collection::vec(
+            prop_oneof![Just(PadEdge::MinX), Just(PadEdge::MaxX), Just(PadEdge::MinY), Just(PadEdge::MaxY)],
+            0..3,
+        ),
+    ) {
+        let mut pad = TissuePad::new(TissueParams {
+            grid,
+            stretch_compliance: stretch,
+            shear_compliance: stretch,
+            bend_compliance: bend,
+            pinned_edges: edges,
+            substeps: 4,
+            ..TissueParams::default()
+        })
+        .unwrap();
+        pad.attach(AttachmentId(1), 0, Point3::from(Vector3::from(pull))).unwrap();
+        let sphere = Collider::sphere(Point3::from(Vector3::from(ball)), radius)
+            .with_velocity(Vector3::new(0.1, 0.0, 0.0));
+        for _ in 0..50 {
+            pad.step(DT_S, gravity(), &[table(), sphere]).unwrap();
+        }
+        prop_assert!(pad.positions().iter().all(|p| p.coords.iter().all(|c| c.is_finite())));
+    }
 }
