@@ -321,7 +321,8 @@ fn rope_draped_over_a_tilted_box_stays_outside_it() {
     );
     assert!(top.z > 0.015, "the middle rests on the box: {top}");
     assert!(rope.positions().iter().all(|p| p.z > 0.95 * RADIUS_M));
-    let resized = rope.set_positions(&rope.positions()[1..].to_vec());
+    let fewer = rope.positions()[1..].to_vec();
+    let resized = rope.set_positions(&fewer);
     assert_eq!(
         resized.unwrap_err().to_string(),
         format!(
