@@ -4,20 +4,22 @@
 //! knotted once its ends are joined far away without passing through it". For a viewing
 //! direction `d` the chain is closed by running both ends off to infinity along `d` (toward the
 //! viewer) and joining them there. Projected along `d` the closure is a path from the last
-//! point back to the first that passes OVER everything. The diagram's
-//! crossings give the Fox colouring matrix (`2·over − in − out` per crossing, which is the
+//! point back to the first that passes OVER everything. The diagram's crossings give the Fox colouring matrix (`2·over − in − out` per crossing, which is the
 //! Alexander matrix at `t = −1`); any first minor's absolute value is the knot determinant
 //! `|Δ(−1)|`: unknot 1, trefoil (a pulled overhand knot) 3, figure-eight 5, cinquefoil 5,
-//! granny and square knots 9. It is computed exactly, modulo the prime `2⁶¹ − 1`.
+//! granny and square knots 9. It is computed exactly (Gaussian elimination modulo the prime
+//! `2⁶¹ − 1`, exact below 2⁶⁰), not in floating point.
 //!
 //! Different directions close the chain differently; for a knot with ends leading away from
 //! it nearly all agree. [`knot_report`] tries [`DIRECTIONS`] fixed, spread-out directions,
 //! skips degenerate ones (a crossing at a vertex, strands touching in 3D) and takes the
-//! majority.
+//! majority. If every direction is degenerate the check fails with
+//! [`XpbdError::DegenerateProjection`] rather than guess.
 //!
-//! Determinant 1 does not prove a curve unknotted in general (some knots with 10 or more
-//! crossings have determinant 1), but every knot a rope-tying task produces (overhand,
-//! figure-eight, granny, square, surgeon's knots and their stacks) has determinant > 1.
+//! Determinant 1 does not prove a curve unknotted in general (the torus knot T(3,5) and the
+//! Conway knot have determinant 1), but every knot a rope-tying task produces (overhand,
+//! figure-eight, granny, square and surgeon's knots, and stacks of them) has determinant > 1,
+//! so `knotted = determinant != 1` is what a tying task needs.
 
 use nalgebra::{Point2, Point3, Vector3};
 

@@ -7,9 +7,15 @@
 //! in that order, so contacts have the last word. Colliders are also solved right after the
 //! prediction, so the internal constraints start from a contact-free state.
 //!
-//! Collisions with colliders are particle spheres of the rope's radius. Because segments are
-//! at most two radii long, a collider cannot slip between two particles: a capsule of any
-//! radius sinks at most a fraction of the rope radius into the gap.
+//! Self-collision candidates come from a uniform grid over the segments' boxes, inflated by a
+//! slack of one radius; they are reused, substep after substep, until some particle has moved
+//! half the slack (a common translation aside), so a resting or slowly moving rope rebuilds
+//! them rarely.
+//!
+//! Collisions with colliders are particle spheres of the rope's radius. Segments are at most
+//! two radii long, so neighbouring spheres touch or overlap and nothing slips between them; a
+//! collider as thick as the rope sinks about 0.2 r into the groove between two spheres
+//! (default spacing 1.8 r), a thinner one deeper, but never through.
 
 use nalgebra::{Point3, Vector3};
 

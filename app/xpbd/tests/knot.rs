@@ -166,6 +166,8 @@ fn opened_torus_knots() {
     );
     assert_eq!(det(&opened(torus(2.0, 7.0), 0.2)), 7, "T(2,7)");
     assert_eq!(det(&opened(torus(3.0, 4.0), 0.2)), 3, "T(3,4) = 8_19");
+    // The documented limit: T(3,5) is knotted but its determinant is 1.
+    assert_eq!(det(&opened(torus(3.0, 5.0), 0.2)), 1, "T(3,5) = 10_124");
 }
 
 #[test]
