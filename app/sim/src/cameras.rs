@@ -36,10 +36,10 @@ impl Default for CameraRigConfig {
             endoscope_px: (1280, 1024),
             wrist_px: (640, 480),
             endoscope_hfov_deg: 65.0,
-            wrist_hfov_deg: 75.0,
-            wrist_mount_back_m: 0.045,
-            wrist_mount_radial_m: 0.009,
-            wrist_look_ahead_m: 0.012,
+            wrist_hfov_deg: 60.0,
+            wrist_mount_back_m: 0.035,
+            wrist_mount_radial_m: 0.020,
+            wrist_look_ahead_m: 0.020,
         }
     }
 }
