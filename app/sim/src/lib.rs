@@ -15,3 +15,6 @@ pub mod kinematics;
 pub mod model;
 pub mod repeatability;
 pub mod robot;
+pub mod scene;
+pub mod simulator;
+pub mod tasks;
