@@ -1,7 +1,7 @@
 //! Renders the demo scene from all four cameras and writes PNGs to /tmp (or the directory
 //! given as the first argument).
 //!
-//! `cargo run -p srt-render --release --example demo [DIR] [--msaa]`
+//! `cargo run -p srt-render --release --example render_demo [DIR] [--msaa]`
 
 use std::fs::File;
 use std::io::BufWriter;

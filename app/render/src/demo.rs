@@ -33,7 +33,9 @@ pub struct DemoScene {
     thread: MeshHandle,
     world_from_needle: Pose,
     tool_poses: [Pose; 2],
-    triangles_static: usize,
+    /// Triangles of each static mesh, by handle.
+    static_triangles: Vec<(MeshHandle, usize)>,
+    thread_triangles: usize,
 }
 
 fn translation(x: f64, y: f64, z: f64) -> Pose {
@@ -52,10 +54,11 @@ fn tool_pose(entry_world: Point3<f64>, tip_world: Point3<f64>) -> Pose {
 impl DemoScene {
     /// Uploads the demo's meshes and materials to `renderer`.
     pub fn new(renderer: &mut Renderer) -> Result<DemoScene, RenderError> {
-        let mut triangles_static = 0;
+        let mut static_triangles = Vec::new();
         let mut mesh = |r: &mut Renderer, m: Mesh| {
-            triangles_static += m.triangle_count();
-            r.create_mesh(&m)
+            let handle = r.create_mesh(&m)?;
+            static_triangles.push((handle, m.triangle_count()));
+            Ok::<_, RenderError>(handle)
         };
         let drape_mesh = mesh(renderer, shapes::plane(0.15, 0.15, 4.0))?;
         let pad_box = mesh(
@@ -76,7 +79,7 @@ impl DemoScene {
             renderer,
             shapes::needle(0.0085, 0.0004, 0.55 * TAU, 96, 0.15),
         )?;
-        let sphere = mesh(renderer, shapes::uv_sphere(1.0, 48))?;
+        let sphere = mesh(renderer, shapes::uv_sphere(1.0, 32))?;
 
         let drape = renderer.create_material(&Material {
             specular: 0.02,
@@ -196,23 +199,13 @@ impl DemoScene {
         ));
 
         let views_centre = Self::endoscope_centre();
-        let mut lights = vec![Light {
+        let lights = vec![Light {
             position_world: Point3::from(views_centre.translation.vector),
             // Warm halogen-like endoscope light.
             color: [1.0, 0.88, 0.74],
             intensity: 0.022,
             range_m: 0.6,
         }];
-        for tool in &tool_poses {
-            lights.push(Light {
-                position_world: Point3::from(
-                    (tool * translation(0.0, -0.014, -0.02)).translation.vector,
-                ),
-                color: [1.0, 1.0, 1.0],
-                intensity: 0.0003,
-                range_m: 0.15,
-            });
-        }
         let mut demo = DemoScene {
             scene: Scene {
                 instances,
@@ -225,7 +218,8 @@ impl DemoScene {
             thread,
             world_from_needle: needle_pose,
             tool_poses,
-            triangles_static,
+            static_triangles,
+            thread_triangles: 0,
         };
         demo.update(renderer, 0.0)?;
         Ok(demo)
@@ -283,7 +277,9 @@ impl DemoScene {
                 ]
             })
             .collect();
-        renderer.update_mesh(self.thread, &shapes::tube(&polyline, THREAD_RADIUS_M, 10))
+        let thread = shapes::tube(&polyline, THREAD_RADIUS_M, 10);
+        self.thread_triangles = thread.triangle_count();
+        renderer.update_mesh(self.thread, &thread)
     }
 
     /// The scene as of the last [`DemoScene::update`].
@@ -291,12 +287,24 @@ impl DemoScene {
         &self.scene
     }
 
-    /// Triangles drawn per view (static meshes counted once per instance are not tracked;
-    /// this counts each uploaded mesh once, plus the pad surface and the suture).
+    /// Triangles in the scene (every instance counted), before culling.
     pub fn triangle_count(&self) -> usize {
-        self.triangles_static
-            + self.pad_surface_mesh.triangle_count()
-            + THREAD_POINTS.saturating_sub(1) * 10 * 2
+        self.scene
+            .instances
+            .iter()
+            .map(|inst| {
+                if inst.mesh == self.pad_surface {
+                    self.pad_surface_mesh.triangle_count()
+                } else if inst.mesh == self.thread {
+                    self.thread_triangles
+                } else {
+                    self.static_triangles
+                        .iter()
+                        .find(|(h, _)| *h == inst.mesh)
+                        .map_or(0, |(_, n)| *n)
+                }
+            })
+            .sum()
     }
 
     /// The four cameras: endoscope left and right (`endoscope_px` = width, height), then the

@@ -45,7 +45,7 @@ impl Mesh {
                 "{n} vertices do not fit u32 indices"
             )));
         }
-        if self.indices.len() % 3 != 0 {
+        if !self.indices.len().is_multiple_of(3) {
             return Err(RenderError::InvalidMesh(format!(
                 "{} indices is not a whole number of triangles",
                 self.indices.len()

@@ -1,11 +1,13 @@
 //! The headless wgpu renderer.
 
+use std::collections::HashMap;
 use std::num::NonZeroU64;
 use std::sync::{Arc, Mutex, mpsc};
 
-use nalgebra::{Matrix3, Matrix4, Vector3};
+use nalgebra::{Matrix3, Matrix4, Point3, Vector3};
 use wgpu::util::DeviceExt;
 
+use crate::TextureKind;
 use crate::mesh::GpuVertex;
 use crate::projection::clip_from_camera;
 use crate::texture::{self, srgb_to_linear};
@@ -33,10 +35,21 @@ pub enum BackendChoice {
 /// How the renderer is set up.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct RendererOptions {
-    /// Samples per pixel: 1 (no anti-aliasing) or 4 (4× MSAA).
+    /// Samples per pixel: 1 (no anti-aliasing, the default: 4× costs software rendering
+    /// about 1.7×) or 4 (4× MSAA).
     pub msaa_samples: u32,
     /// Which backend to use.
     pub backend: BackendChoice,
+    /// Draw every view's depth first, then shade only the visible surfaces. Costs a second
+    /// vertex pass; pays off only when much is hidden behind other surfaces.
+    pub depth_prepass: bool,
+    /// Raise glibc malloc's trim and mmap thresholds once, by allocating and freeing one
+    /// 16 MiB block (glibc adapts its thresholds to freed mmap-sized blocks). Mesa's
+    /// software rasteriser allocates and frees vertex buffers per draw; with the default
+    /// thresholds every frame page-faults that memory back in, which roughly doubled the
+    /// per-frame overhead here. Process-wide: freed memory is then kept (up to 32 MiB per
+    /// arena) rather than returned to the OS at once.
+    pub warm_malloc: bool,
 }
 
 impl Default for RendererOptions {
@@ -44,6 +57,8 @@ impl Default for RendererOptions {
         RendererOptions {
             msaa_samples: 1,
             backend: BackendChoice::Auto,
+            depth_prepass: false,
+            warm_malloc: true,
         }
     }
 }
@@ -155,12 +170,30 @@ struct GpuMesh {
     vertex_buffer: wgpu::Buffer,
     index_buffer: wgpu::Buffer,
     index_count: u32,
+    /// Bounding sphere, mesh frame, metres (for per-view culling and depth sorting).
+    bounds_centre: Vector3<f64>,
+    bounds_radius: f64,
 }
 
 struct GpuMaterial {
     bind_group: wgpu::BindGroup,
     double_sided: bool,
+    textured: bool,
 }
+
+/// Which pass a pipeline draws in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+enum PassKind {
+    /// Shade with depth test and write (no prepass).
+    Shade,
+    /// Depth only: the prepass that lets the shading pass run each pixel's shader once.
+    DepthOnly,
+    /// Shade the surfaces the prepass left visible (depth equal, no depth write).
+    ShadeAfterPrepass,
+}
+
+/// Pipeline variant: light count, double-sided, textured, pass.
+type PipelineKey = (usize, bool, bool, PassKind);
 
 /// Render targets for one view slot, kept while its size does not change.
 struct Target {
@@ -179,8 +212,12 @@ pub struct Renderer {
     queue: wgpu::Queue,
     adapter_info: wgpu::AdapterInfo,
     msaa_samples: u32,
-    pipeline_culled: wgpu::RenderPipeline,
-    pipeline_double_sided: wgpu::RenderPipeline,
+    depth_prepass: bool,
+    shader: wgpu::ShaderModule,
+    pipeline_layout: wgpu::PipelineLayout,
+    /// Pipelines by variant, compiled on first use (each is specialised so llvmpipe runs
+    /// constant-count loops and skips work the material does not need).
+    pipelines: HashMap<PipelineKey, wgpu::RenderPipeline>,
     view_layout: wgpu::BindGroupLayout,
     instance_layout: wgpu::BindGroupLayout,
     material_layout: wgpu::BindGroupLayout,
@@ -192,7 +229,9 @@ pub struct Renderer {
     targets: Vec<Target>,
     readback: Option<wgpu::Buffer>,
     staging: Vec<u8>,
-    draw_order: Vec<usize>,
+    /// Per view: instance indices to draw, front to back, culled to the view.
+    draw_lists: Vec<Vec<usize>>,
+    depth_sort: Vec<(f64, usize)>,
     errors: Arc<Mutex<Vec<String>>>,
 }
 
@@ -263,6 +302,93 @@ fn to_cols(m: &Matrix4<f64>) -> [[f32; 4]; 4] {
     out
 }
 
+/// The shading pipeline for `light_count` lights, culling back faces unless `double_sided`,
+/// sampling the albedo texture only if `textured`.
+fn create_pipeline(
+    device: &wgpu::Device,
+    shader: &wgpu::ShaderModule,
+    layout: &wgpu::PipelineLayout,
+    msaa_samples: u32,
+    (light_count, double_sided, textured, kind): PipelineKey,
+) -> wgpu::RenderPipeline {
+    let vertex_attributes =
+        wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2];
+    let constants = [
+        ("LIGHT_COUNT", light_count as f64),
+        ("HAS_TEXTURE", if textured { 1.0 } else { 0.0 }),
+    ];
+    device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+        label: Some("srt-render"),
+        layout: Some(layout),
+        vertex: wgpu::VertexState {
+            module: shader,
+            entry_point: Some("vs_main"),
+            compilation_options: Default::default(),
+            buffers: &[Some(wgpu::VertexBufferLayout {
+                array_stride: size_of::<GpuVertex>() as u64,
+                step_mode: wgpu::VertexStepMode::Vertex,
+                attributes: &vertex_attributes,
+            })],
+        },
+        primitive: wgpu::PrimitiveState {
+            topology: wgpu::PrimitiveTopology::TriangleList,
+            // Right-hand-rule triangles stay CCW through the y-flipping projection.
+            front_face: wgpu::FrontFace::Ccw,
+            cull_mode: if double_sided {
+                None
+            } else {
+                Some(wgpu::Face::Back)
+            },
+            ..Default::default()
+        },
+        depth_stencil: Some(wgpu::DepthStencilState {
+            format: DEPTH_FORMAT,
+            depth_write_enabled: Some(kind != PassKind::ShadeAfterPrepass),
+            // Reversed z: nearer is larger. After the prepass only the nearest surface,
+            // rasterised identically (same vertex shader, @invariant position), passes.
+            depth_compare: Some(if kind == PassKind::ShadeAfterPrepass {
+                wgpu::CompareFunction::Equal
+            } else {
+                wgpu::CompareFunction::Greater
+            }),
+            stencil: Default::default(),
+            bias: Default::default(),
+        }),
+        multisample: wgpu::MultisampleState {
+            count: msaa_samples,
+            mask: !0,
+            alpha_to_coverage_enabled: false,
+        },
+        fragment: Some(wgpu::FragmentState {
+            module: shader,
+            entry_point: Some(if kind == PassKind::DepthOnly {
+                "fs_depth_only"
+            } else {
+                "fs_main"
+            }),
+            compilation_options: wgpu::PipelineCompilationOptions {
+                constants: if kind == PassKind::DepthOnly {
+                    &[]
+                } else {
+                    &constants
+                },
+                ..Default::default()
+            },
+            targets: &[Some(wgpu::ColorTargetState {
+                format: COLOR_FORMAT,
+                blend: None,
+                write_mask: if kind == PassKind::DepthOnly {
+                    wgpu::ColorWrites::empty()
+                } else {
+                    wgpu::ColorWrites::ALL
+                },
+            })],
+        }),
+        multiview_mask: None,
+        cache: None,
+    })
+}
+
 fn srgb3_to_linear(c: [f32; 3]) -> [f32; 3] {
     c.map(|x| srgb_to_linear(x.clamp(0.0, 1.0)))
 }
@@ -322,16 +448,25 @@ impl Renderer {
                 .unwrap_or_else(|poisoned| poisoned.into_inner())
                 .push(e.to_string());
         }));
-        Renderer::build(device, queue, adapter_info, options.msaa_samples, errors)
+        if options.warm_malloc {
+            // black_box keeps the optimiser from eliding the allocation.
+            drop(std::hint::black_box(Vec::<u8>::with_capacity(16 << 20)));
+        }
+        Renderer::build(device, queue, adapter_info, options, errors)
     }
 
     fn build(
         device: wgpu::Device,
         queue: wgpu::Queue,
         adapter_info: wgpu::AdapterInfo,
-        msaa_samples: u32,
+        options: RendererOptions,
         errors: Arc<Mutex<Vec<String>>>,
     ) -> Result<Renderer, RenderError> {
+        let RendererOptions {
+            msaa_samples,
+            depth_prepass,
+            ..
+        } = options;
         let uniform_entry = |binding, dynamic, size: u64, visibility| wgpu::BindGroupLayoutEntry {
             binding,
             visibility,
@@ -396,58 +531,6 @@ impl Renderer {
             ],
             immediate_size: 0,
         });
-        let vertex_attributes =
-            wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2];
-        let make_pipeline = |cull_mode| {
-            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                label: Some("srt-render"),
-                layout: Some(&pipeline_layout),
-                vertex: wgpu::VertexState {
-                    module: &shader,
-                    entry_point: Some("vs_main"),
-                    compilation_options: Default::default(),
-                    buffers: &[Some(wgpu::VertexBufferLayout {
-                        array_stride: size_of::<GpuVertex>() as u64,
-                        step_mode: wgpu::VertexStepMode::Vertex,
-                        attributes: &vertex_attributes,
-                    })],
-                },
-                primitive: wgpu::PrimitiveState {
-                    topology: wgpu::PrimitiveTopology::TriangleList,
-                    // Right-hand-rule triangles stay CCW through the y-flipping projection.
-                    front_face: wgpu::FrontFace::Ccw,
-                    cull_mode,
-                    ..Default::default()
-                },
-                depth_stencil: Some(wgpu::DepthStencilState {
-                    format: DEPTH_FORMAT,
-                    depth_write_enabled: Some(true),
-                    // Reversed z: nearer is larger.
-                    depth_compare: Some(wgpu::CompareFunction::Greater),
-                    stencil: Default::default(),
-                    bias: Default::default(),
-                }),
-                multisample: wgpu::MultisampleState {
-                    count: msaa_samples,
-                    mask: !0,
-                    alpha_to_coverage_enabled: false,
-                },
-                fragment: Some(wgpu::FragmentState {
-                    module: &shader,
-                    entry_point: Some("fs_main"),
-                    compilation_options: Default::default(),
-                    targets: &[Some(wgpu::ColorTargetState {
-                        format: COLOR_FORMAT,
-                        blend: None,
-                        write_mask: wgpu::ColorWrites::ALL,
-                    })],
-                }),
-                multiview_mask: None,
-                cache: None,
-            })
-        };
-        let pipeline_culled = make_pipeline(Some(wgpu::Face::Back));
-        let pipeline_double_sided = make_pipeline(None);
         let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
             label: Some("albedo"),
             address_mode_u: wgpu::AddressMode::Repeat,
@@ -455,7 +538,9 @@ impl Renderer {
             address_mode_w: wgpu::AddressMode::Repeat,
             mag_filter: wgpu::FilterMode::Linear,
             min_filter: wgpu::FilterMode::Linear,
-            mipmap_filter: wgpu::MipmapFilterMode::Linear,
+            // Nearest mip level: trilinear costs llvmpipe a second set of fetches for no
+            // visible gain in still images.
+            mipmap_filter: wgpu::MipmapFilterMode::Nearest,
             ..Default::default()
         });
         let view_uniforms = DynamicUniform::new(
@@ -472,14 +557,23 @@ impl Renderer {
             size_of::<InstanceGpu>() as u64,
             32,
         );
+        // The common case up front, so shader problems surface in `new`.
+        let mut pipelines = HashMap::new();
+        let key = (1, false, true, PassKind::Shade);
+        pipelines.insert(
+            key,
+            create_pipeline(&device, &shader, &pipeline_layout, msaa_samples, key),
+        );
         take_errors(&errors, "renderer setup")?;
         Ok(Renderer {
             device,
             queue,
             adapter_info,
             msaa_samples,
-            pipeline_culled,
-            pipeline_double_sided,
+            depth_prepass,
+            shader,
+            pipeline_layout,
+            pipelines,
             view_layout,
             instance_layout,
             material_layout,
@@ -491,7 +585,8 @@ impl Renderer {
             targets: Vec::new(),
             readback: None,
             staging: Vec::new(),
-            draw_order: Vec::new(),
+            draw_lists: Vec::new(),
+            depth_sort: Vec::new(),
             errors,
         })
     }
@@ -533,10 +628,13 @@ impl Renderer {
                 contents: &index_bytes,
                 usage: wgpu::BufferUsages::INDEX | wgpu::BufferUsages::COPY_DST,
             });
+        let (bounds_centre, bounds_radius) = bounding_sphere(&mesh.positions);
         GpuMesh {
             vertex_buffer,
             index_buffer,
             index_count: mesh.indices.len() as u32,
+            bounds_centre,
+            bounds_radius,
         }
     }
 
@@ -572,7 +670,11 @@ impl Renderer {
                 self.queue
                     .write_buffer(&existing.index_buffer, 0, index_bytes);
             }
-            self.meshes[handle.0 as usize].index_count = mesh.indices.len() as u32;
+            let (bounds_centre, bounds_radius) = bounding_sphere(&mesh.positions);
+            let m = &mut self.meshes[handle.0 as usize];
+            m.index_count = mesh.indices.len() as u32;
+            m.bounds_centre = bounds_centre;
+            m.bounds_radius = bounds_radius;
         } else {
             let gpu = self.mesh_buffers(mesh, "mesh (resized)");
             self.meshes[handle.0 as usize] = gpu;
@@ -672,6 +774,7 @@ impl Renderer {
         self.materials.push(GpuMaterial {
             bind_group,
             double_sided: material.double_sided,
+            textured: material.texture != TextureKind::None,
         });
         Ok(MaterialHandle((self.materials.len() - 1) as u32))
     }
@@ -688,11 +791,10 @@ impl Renderer {
                     k.width_px, k.height_px
                 ));
             }
-            if ![k.fx_px, k.fy_px, k.cx_px, k.cy_px]
+            let finite = [k.fx_px, k.fy_px, k.cx_px, k.cy_px]
                 .iter()
-                .all(|c| c.is_finite())
-                || !(k.fx_px > 0.0 && k.fy_px > 0.0)
-            {
+                .all(|c| c.is_finite());
+            if !(finite && k.fx_px > 0.0 && k.fy_px > 0.0) {
                 return bad(format!(
                     "intrinsics must be finite with positive focal lengths, got {k:?}"
                 ));
@@ -724,7 +826,7 @@ impl Renderer {
             let finite = l.position_world.iter().all(|c| c.is_finite())
                 && l.color.iter().all(|c| c.is_finite())
                 && l.intensity.is_finite();
-            if !finite || !(l.range_m > 0.0 && l.range_m.is_finite()) || l.intensity < 0.0 {
+            if !(finite && l.range_m > 0.0 && l.range_m.is_finite() && l.intensity >= 0.0) {
                 return Err(RenderError::InvalidScene(format!(
                     "light {i} needs finite position, colour and intensity ≥ 0 and range_m > 0, \
                      got {l:?}"
@@ -835,6 +937,37 @@ impl Renderer {
         for (slot, v) in views.iter().enumerate() {
             self.ensure_target(slot, v.intrinsics.width_px, v.intrinsics.height_px);
         }
+        let light_count = scene.lights.len();
+        let prepass = self.depth_prepass;
+        for inst in &scene.instances {
+            let m = &self.materials[inst.material.0 as usize];
+            let keys = if prepass {
+                [
+                    (
+                        light_count,
+                        m.double_sided,
+                        m.textured,
+                        PassKind::ShadeAfterPrepass,
+                    ),
+                    (0, m.double_sided, false, PassKind::DepthOnly),
+                ]
+            } else {
+                [(light_count, m.double_sided, m.textured, PassKind::Shade); 2]
+            };
+            for key in keys {
+                if !self.pipelines.contains_key(&key) {
+                    let pipeline = create_pipeline(
+                        &self.device,
+                        &self.shader,
+                        &self.pipeline_layout,
+                        self.msaa_samples,
+                        key,
+                    );
+                    self.pipelines.insert(key, pipeline);
+                }
+            }
+        }
+        self.build_draw_lists(scene, views);
         // Readback layout: rows padded to wgpu's 256-byte copy alignment, views back to back.
         let mut regions = Vec::with_capacity(views.len());
         let mut total = 0u64;
@@ -857,26 +990,13 @@ impl Renderer {
             return Err(RenderError::Readback("no readback buffer".to_owned()));
         };
 
-        // Fewest state changes: group by pipeline, then material, then mesh.
-        self.draw_order.clear();
-        self.draw_order.extend(0..scene.instances.len());
-        let materials = &self.materials;
-        self.draw_order.sort_by_key(|&i| {
-            let inst = &scene.instances[i];
-            (
-                materials[inst.material.0 as usize].double_sided,
-                inst.material.0,
-                inst.mesh.0,
-            )
-        });
-
         let background = srgb3_to_linear(scene.background).map(f64::from);
         let mut encoder = self
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("render"),
             });
-        for (slot, v) in views.iter().enumerate() {
+        for slot in 0..views.len() {
             let target = &self.targets[slot];
             let (view, resolve_target) = match &target.msaa_view {
                 Some(msaa) => (msaa, Some(&target.color_view)),
@@ -921,43 +1041,56 @@ impl Renderer {
                     &self.view_uniforms.bind_group,
                     &[self.view_uniforms.offset(slot)],
                 );
-                let (mut bound_double_sided, mut bound_material, mut bound_mesh) =
-                    (None, None, None);
-                for &i in &self.draw_order {
-                    let inst = &scene.instances[i];
-                    let mesh = &self.meshes[inst.mesh.0 as usize];
-                    if mesh.index_count == 0 {
-                        continue;
-                    }
-                    let material = &self.materials[inst.material.0 as usize];
-                    if bound_double_sided != Some(material.double_sided) {
-                        pass.set_pipeline(if material.double_sided {
-                            &self.pipeline_double_sided
+                let kinds: &[PassKind] = if prepass {
+                    &[PassKind::DepthOnly, PassKind::ShadeAfterPrepass]
+                } else {
+                    &[PassKind::Shade]
+                };
+                for &kind in kinds {
+                    let (mut bound_pipeline, mut bound_material, mut bound_mesh) =
+                        (None, None, None);
+                    for &i in &self.draw_lists[slot] {
+                        let inst = &scene.instances[i];
+                        let mesh = &self.meshes[inst.mesh.0 as usize];
+                        let material = &self.materials[inst.material.0 as usize];
+                        let key = if kind == PassKind::DepthOnly {
+                            (0, material.double_sided, false, kind)
                         } else {
-                            &self.pipeline_culled
-                        });
-                        bound_double_sided = Some(material.double_sided);
-                    }
-                    if bound_material != Some(inst.material) {
-                        pass.set_bind_group(2, &material.bind_group, &[]);
-                        bound_material = Some(inst.material);
-                    }
-                    if bound_mesh != Some(inst.mesh) {
-                        pass.set_vertex_buffer(0, mesh.vertex_buffer.slice(..));
-                        pass.set_index_buffer(
-                            mesh.index_buffer.slice(..),
-                            wgpu::IndexFormat::Uint32,
+                            (light_count, material.double_sided, material.textured, kind)
+                        };
+                        if bound_pipeline != Some(key) {
+                            let Some(pipeline) = self.pipelines.get(&key) else {
+                                continue;
+                            };
+                            pass.set_pipeline(pipeline);
+                            bound_pipeline = Some(key);
+                        }
+                        if bound_material != Some(inst.material) {
+                            pass.set_bind_group(2, &material.bind_group, &[]);
+                            bound_material = Some(inst.material);
+                        }
+                        if bound_mesh != Some(inst.mesh) {
+                            pass.set_vertex_buffer(0, mesh.vertex_buffer.slice(..));
+                            pass.set_index_buffer(
+                                mesh.index_buffer.slice(..),
+                                wgpu::IndexFormat::Uint32,
+                            );
+                            bound_mesh = Some(inst.mesh);
+                        }
+                        pass.set_bind_group(
+                            1,
+                            &self.instance_uniforms.bind_group,
+                            &[self.instance_uniforms.offset(i)],
                         );
-                        bound_mesh = Some(inst.mesh);
+                        pass.draw_indexed(0..mesh.index_count, 0, 0..1);
                     }
-                    pass.set_bind_group(
-                        1,
-                        &self.instance_uniforms.bind_group,
-                        &[self.instance_uniforms.offset(i)],
-                    );
-                    pass.draw_indexed(0..mesh.index_count, 0, 0..1);
                 }
             }
+        }
+        // Copies after all passes: llvmpipe can then bin one view while rasterising the
+        // previous one, instead of waiting for each view before the next.
+        for (slot, v) in views.iter().enumerate() {
+            let target = &self.targets[slot];
             let (offset, padded_row) = regions[slot];
             encoder.copy_texture_to_buffer(
                 wgpu::TexelCopyTextureInfo {
@@ -1023,6 +1156,38 @@ impl Renderer {
         Ok(images)
     }
 
+    /// Per view: the instances whose bounding spheres touch the view frustum, roughly
+    /// front to back, so early depth testing skips shading hidden surfaces.
+    fn build_draw_lists(&mut self, scene: &Scene, views: &[View]) {
+        self.draw_lists
+            .resize_with(views.len().max(self.draw_lists.len()), Vec::new);
+        for (slot, v) in views.iter().enumerate() {
+            let camera_from_world = v.world_from_camera.inverse();
+            self.depth_sort.clear();
+            for (i, inst) in scene.instances.iter().enumerate() {
+                let mesh = &self.meshes[inst.mesh.0 as usize];
+                if mesh.index_count == 0 {
+                    continue;
+                }
+                let s = inst.scale.map(f64::from);
+                let centre_mesh = Point3::from(mesh.bounds_centre.component_mul(&Vector3::from(s)));
+                let centre = camera_from_world * (inst.world_from_mesh * centre_mesh);
+                let radius = mesh.bounds_radius * s.iter().fold(0.0f64, |a, &b| a.max(b));
+                if sphere_in_frustum(&centre.coords, radius, v) {
+                    // By far extent: large backgrounds (drapes, tables) go last, whatever
+                    // their centre's depth, so they are mostly rejected by early depth tests.
+                    self.depth_sort.push((centre.z + radius, i));
+                }
+            }
+            // Index breaks ties, so the order (and so the image) is deterministic.
+            self.depth_sort
+                .sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            let list = &mut self.draw_lists[slot];
+            list.clear();
+            list.extend(self.depth_sort.iter().map(|&(_, i)| i));
+        }
+    }
+
     fn write_view_uniforms(&mut self, scene: &Scene, views: &[View]) {
         self.view_uniforms
             .ensure(&self.device, &self.view_layout, views.len() as u64);
@@ -1035,7 +1200,9 @@ impl Renderer {
         }; MAX_LIGHTS];
         for (gpu, l) in lights.iter_mut().zip(&scene.lights) {
             let p = l.position_world;
-            gpu.position_range = [p.x as f32, p.y as f32, p.z as f32, l.range_m];
+            // The shader wants 1 / range², to window the light without a square root.
+            let inv_range2 = 1.0 / (l.range_m * l.range_m);
+            gpu.position_range = [p.x as f32, p.y as f32, p.z as f32, inv_range2];
             gpu.color = [
                 l.color[0] * l.intensity,
                 l.color[1] * l.intensity,
@@ -1111,6 +1278,48 @@ impl Renderer {
         self.queue
             .write_buffer(&self.instance_uniforms.buffer, 0, &self.staging);
     }
+}
+
+/// Centre and radius of a sphere around `positions` (the bounding box's centre).
+fn bounding_sphere(positions: &[[f32; 3]]) -> (Vector3<f64>, f64) {
+    if positions.is_empty() {
+        return (Vector3::zeros(), 0.0);
+    }
+    let mut lo = Vector3::repeat(f64::INFINITY);
+    let mut hi = Vector3::repeat(f64::NEG_INFINITY);
+    for p in positions {
+        let v = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+        lo = lo.inf(&v);
+        hi = hi.sup(&v);
+    }
+    let centre = (lo + hi) * 0.5;
+    let radius = positions
+        .iter()
+        .map(|p| (Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])) - centre).norm())
+        .fold(0.0, f64::max);
+    // A little slack for f32 rounding in the shader.
+    (centre, radius * 1.001 + 1e-6)
+}
+
+/// Whether a sphere (camera frame, metres) touches the view's frustum: between the near and
+/// far planes and inside the four planes through the image edges.
+fn sphere_in_frustum(centre: &Vector3<f64>, radius: f64, view: &View) -> bool {
+    if centre.z + radius < f64::from(view.near_m) || centre.z - radius > f64::from(view.far_m) {
+        return false;
+    }
+    let k = &view.intrinsics;
+    // Image edges in normalised coordinates (x/z, y/z); pixel centres are at integers.
+    let left = (-0.5 - k.cx_px) / k.fx_px;
+    let right = (f64::from(k.width_px) - 0.5 - k.cx_px) / k.fx_px;
+    let top = (-0.5 - k.cy_px) / k.fy_px;
+    let bottom = (f64::from(k.height_px) - 0.5 - k.cy_px) / k.fy_px;
+    let planes = [
+        Vector3::new(1.0, 0.0, -left),
+        Vector3::new(-1.0, 0.0, right),
+        Vector3::new(0.0, 1.0, -top),
+        Vector3::new(0.0, -1.0, bottom),
+    ];
+    planes.iter().all(|n| n.dot(centre) / n.norm() >= -radius)
 }
 
 fn describe_adapter(info: &wgpu::AdapterInfo) -> String {

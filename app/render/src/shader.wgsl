@@ -2,9 +2,14 @@
 // target is an sRGB format, so the hardware encodes on write (and MSAA resolves in linear).
 
 const MAX_LIGHTS: u32 = 8u;
+// Lights actually used, fixed per pipeline so the light loop has a constant trip count
+// (llvmpipe runs a dynamic-count loop several times slower).
+override LIGHT_COUNT: u32 = 0u;
+// Whether the material has a texture (sampling a blank one costs llvmpipe real time).
+override HAS_TEXTURE: bool = true;
 
 struct Light {
-    // xyz: position, world, metres; w: range, metres (contribution reaches 0 there).
+    // xyz: position, world, metres; w: 1 / range² (the contribution reaches 0 at range).
     position_range: vec4<f32>,
     // rgb: linear colour × intensity; w unused.
     color: vec4<f32>,
@@ -47,10 +52,12 @@ struct VertexIn {
 }
 
 struct VertexOut {
-    @builtin(position) clip: vec4<f32>,
-    @location(0) position_world: vec3<f32>,
-    @location(1) normal_world: vec3<f32>,
-    @location(2) uv: vec2<f32>,
+    // Invariant: the depth prepass and the shading pass must rasterise identically.
+    @builtin(position) @invariant clip: vec4<f32>,
+    // Packed into two vec4s (xyz + one uv component each): llvmpipe's triangle setup
+    // costs per interpolated vec4.
+    @location(0) position_world_u: vec4<f32>,
+    @location(1) normal_world_v: vec4<f32>,
 }
 
 @vertex
@@ -58,35 +65,38 @@ fn vs_main(v: VertexIn) -> VertexOut {
     var out: VertexOut;
     let world = instance.world_from_mesh * vec4<f32>(v.position, 1.0);
     out.clip = view.clip_from_world * world;
-    out.position_world = world.xyz;
-    out.normal_world = instance.normal_from_mesh * v.normal;
-    out.uv = v.uv;
+    out.position_world_u = vec4<f32>(world.xyz, v.uv.x);
+    out.normal_world_v = vec4<f32>(instance.normal_from_mesh * v.normal, v.uv.y);
     return out;
 }
 
 @fragment
 fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f32> {
     // Double-sided surfaces seen from behind are lit as their back side.
-    var n = normalize(in.normal_world);
+    let position_world = in.position_world_u.xyz;
+    let uv = vec2<f32>(in.position_world_u.w, in.normal_world_v.w);
+    var n = normalize(in.normal_world_v.xyz);
     if !front {
         n = -n;
     }
-    let to_eye = normalize(view.camera_position_world.xyz - in.position_world);
-    let albedo = material.base_color.rgb * textureSample(albedo_texture, albedo_sampler, in.uv).rgb;
+    let to_eye = normalize(view.camera_position_world.xyz - position_world);
+    var albedo = material.base_color.rgb;
+    if HAS_TEXTURE {
+        albedo *= textureSample(albedo_texture, albedo_sampler, uv).rgb;
+    }
     let specular = material.params.x;
     let shininess = material.params.y;
     var color = view.ambient.rgb * albedo;
-    let count = min(view.counts.x, MAX_LIGHTS);
-    for (var i = 0u; i < count; i++) {
+    for (var i = 0u; i < min(LIGHT_COUNT, MAX_LIGHTS); i++) {
         let light = view.lights[i];
-        let offset = light.position_range.xyz - in.position_world;
+        let offset = light.position_range.xyz - position_world;
         let d2 = max(dot(offset, offset), 1e-8);
-        let d = sqrt(d2);
-        let l = offset / d;
-        // Inverse square, windowed smoothly to zero at the light's range.
-        let x = d / light.position_range.w;
-        let window = clamp(1.0 - x * x * x * x, 0.0, 1.0);
-        let attenuation = window * window / d2;
+        let inv_d = inverseSqrt(d2);
+        let l = offset * inv_d;
+        // Inverse square, windowed smoothly to zero at the light's range: (1 − (d/range)⁴)².
+        let x2 = d2 * light.position_range.w;
+        let window = clamp(1.0 - x2 * x2, 0.0, 1.0);
+        let attenuation = window * window * inv_d * inv_d;
         let n_dot_l = max(dot(n, l), 0.0);
         let h = normalize(l + to_eye);
         let spec = select(0.0, specular * pow(max(dot(n, h), 0.0), shininess), n_dot_l > 0.0);
@@ -96,4 +106,10 @@ fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) ve
     let r2 = dot(r, r) * view.vignette.z;
     let fall = 1.0 / (1.0 + view.vignette.w * r2);
     return vec4<f32>(color * fall * fall, 1.0);
+}
+
+// The depth prepass writes no colour.
+@fragment
+fn fs_depth_only() -> @location(0) vec4<f32> {
+    return vec4<f32>(0.0);
 }

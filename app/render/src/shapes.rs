@@ -180,11 +180,14 @@ pub fn capsule(radius: f32, length: f32, segments: u32) -> Mesh {
     let z_top = (length - radius).max(radius);
     let z_bottom = radius.min(z_top);
     let mut profile = Vec::new();
-    for (centre, from, to) in [(z_top, 0.0, PI / 2.0), (z_bottom, PI / 2.0, PI)] {
+    for (top, centre, from, to) in [
+        (true, z_top, 0.0, PI / 2.0),
+        (false, z_bottom, PI / 2.0, PI),
+    ] {
         for i in 0..=hemi {
             let theta = from + (to - from) * i as f32 / hemi as f32;
             let (sin, cos) = theta.sin_cos();
-            let pole = (centre == z_top && i == 0) || (centre == z_bottom && i == hemi);
+            let pole = if top { i == 0 } else { i == hemi };
             profile.push(ProfilePoint {
                 z: centre + radius * cos,
                 r: if pole { 0.0 } else { radius * sin },
@@ -328,9 +331,7 @@ fn arc_sweep(
     }
     // A reversed arc (negative angle) flips t; flip b to keep the frame right-handed.
     if arc_rad < 0.0 {
-        for b in &mut bs {
-            *b = [0.0, 0.0, 1.0];
-        }
+        bs.fill([0.0, 0.0, 1.0]);
     }
     let v_scale = 1.0 / (TAU * radius_at(0.0)).max(1e-9);
     sweep(&centres, &ns, &bs, &radii, 12, v_scale)

@@ -36,7 +36,7 @@ pub(crate) struct TextureData {
     pub levels: Vec<Vec<u8>>,
 }
 
-/// SplitMix64 finaliser: a good 64-bit mix, identical on every platform.
+/// `SplitMix64` finaliser: a good 64-bit mix, identical on every platform.
 fn mix64(mut z: u64) -> u64 {
     z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);

@@ -2,6 +2,9 @@
 //! agreement with `PinholeIntrinsics::project`, depth ordering, determinism, multi-view
 //! sizes, mesh updates and error reporting.
 
+// Helpers outside #[test] functions fail loudly too.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::PathBuf;
@@ -12,14 +15,15 @@ use srt_core::frames::Pose;
 use srt_render::demo::DemoScene;
 use srt_render::projection::look_at;
 use srt_render::{
-    BackendChoice, Image, Instance, Light, Material, Mesh, RenderError, Renderer,
-    RendererOptions, Scene, View, shapes,
+    BackendChoice, Image, Instance, Light, Material, Mesh, RenderError, Renderer, RendererOptions,
+    Scene, View, shapes,
 };
 
 fn renderer(backend: BackendChoice, msaa_samples: u32) -> Renderer {
     Renderer::new(RendererOptions {
         msaa_samples,
         backend,
+        ..Default::default()
     })
     .unwrap_or_else(|e| panic!("{e}"))
 }
@@ -210,8 +214,12 @@ fn projection_agrees_with_pinhole_intrinsics_on_gl() {
 fn left_and_top_of_the_camera_are_left_and_top_of_the_image() {
     let mut r = renderer(BackendChoice::Auto, 1);
     let sphere = r.create_mesh(&shapes::uv_sphere(0.004, 24)).unwrap();
-    let red = r.create_material(&Material::matte([1.0, 0.0, 0.0])).unwrap();
-    let green = r.create_material(&Material::matte([0.0, 1.0, 0.0])).unwrap();
+    let red = r
+        .create_material(&Material::matte([1.0, 0.0, 0.0]))
+        .unwrap();
+    let green = r
+        .create_material(&Material::matte([0.0, 1.0, 0.0]))
+        .unwrap();
     let (world_from_camera, k) = odd_camera();
     let k = PinholeIntrinsics {
         cx_px: 160.0,
@@ -224,12 +232,16 @@ fn left_and_top_of_the_camera_are_left_and_top_of_the_image() {
     };
     let mut scene = flat_scene();
     // Red at camera x < 0 (left), green at camera y < 0 (up).
-    scene
-        .instances
-        .push(Instance::new(sphere, red, place(Point3::new(-0.03, 0.0, 0.15))));
-    scene
-        .instances
-        .push(Instance::new(sphere, green, place(Point3::new(0.0, -0.03, 0.15))));
+    scene.instances.push(Instance::new(
+        sphere,
+        red,
+        place(Point3::new(-0.03, 0.0, 0.15)),
+    ));
+    scene.instances.push(Instance::new(
+        sphere,
+        green,
+        place(Point3::new(0.0, -0.03, 0.15)),
+    ));
     let image = r
         .render(&scene, &[View::new(world_from_camera, k)])
         .unwrap()
@@ -255,8 +267,12 @@ fn left_and_top_of_the_camera_are_left_and_top_of_the_image() {
 fn nearer_surfaces_occlude_farther_ones_in_any_draw_order() {
     let mut r = renderer(BackendChoice::Auto, 1);
     let sphere = r.create_mesh(&shapes::uv_sphere(1.0, 32)).unwrap();
-    let red = r.create_material(&Material::matte([1.0, 0.0, 0.0])).unwrap();
-    let blue = r.create_material(&Material::matte([0.0, 0.0, 1.0])).unwrap();
+    let red = r
+        .create_material(&Material::matte([1.0, 0.0, 0.0]))
+        .unwrap();
+    let blue = r
+        .create_material(&Material::matte([0.0, 0.0, 1.0]))
+        .unwrap();
     let k = PinholeIntrinsics {
         fx_px: 200.0,
         fy_px: 200.0,
@@ -341,7 +357,12 @@ fn renders_are_byte_identical() {
 fn views_of_different_sizes_render_in_one_call() {
     let mut r = renderer(BackendChoice::Auto, 1);
     let sphere = r.create_mesh(&shapes::uv_sphere(0.01, 24)).unwrap();
-    let colors = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 1.0, 0.0]];
+    let colors = [
+        [1.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0],
+        [0.0, 0.0, 1.0],
+        [1.0, 1.0, 0.0],
+    ];
     let mut scene = Scene {
         background: [0.5, 0.25, 1.0],
         ..flat_scene()
@@ -355,7 +376,10 @@ fn views_of_different_sizes_render_in_one_call() {
         scene.instances.push(Instance::new(
             sphere,
             material,
-            Isometry3::from_parts(Translation3::from(centre.coords), UnitQuaternion::identity()),
+            Isometry3::from_parts(
+                Translation3::from(centre.coords),
+                UnitQuaternion::identity(),
+            ),
         ));
         let k = PinholeIntrinsics {
             fx_px: 100.0,
@@ -365,7 +389,12 @@ fn views_of_different_sizes_render_in_one_call() {
             width_px: w,
             height_px: h,
         };
-        let camera = look_at(&(centre + Vector3::new(0.0, -0.1, 0.0)), &centre, &Vector3::z()).unwrap();
+        let camera = look_at(
+            &(centre + Vector3::new(0.0, -0.1, 0.0)),
+            &centre,
+            &Vector3::z(),
+        )
+        .unwrap();
         views.push(View::new(camera, k));
     }
     let expected_bytes = colors.map(|c| c.map(|x| (x * 255.0) as u8));
@@ -376,7 +405,11 @@ fn views_of_different_sizes_render_in_one_call() {
             assert_eq!((image.width_px, image.height_px), (w, h));
             assert_eq!(image.rgb.len(), (w * h * 3) as usize);
             // Each view sees its own sphere at its centre (per-view uniforms are distinct).
-            assert_eq!(image.pixel(w / 2, h / 2).unwrap(), expected_bytes[i], "view {i}");
+            assert_eq!(
+                image.pixel(w / 2, h / 2).unwrap(),
+                expected_bytes[i],
+                "view {i}"
+            );
             if w > 8 {
                 let [r8, g8, b8] = image.pixel(0, 0).unwrap();
                 assert!(r8.abs_diff(128) <= 1 && g8.abs_diff(64) <= 1 && b8 == 255);
@@ -398,7 +431,9 @@ fn views_of_different_sizes_render_in_one_call() {
 #[test]
 fn update_mesh_handles_growing_shrinking_and_empty_meshes() {
     let mut r = renderer(BackendChoice::Auto, 1);
-    let white = r.create_material(&Material::matte([1.0; 3]).double_sided()).unwrap();
+    let white = r
+        .create_material(&Material::matte([1.0; 3]).double_sided())
+        .unwrap();
     let k = PinholeIntrinsics {
         fx_px: 100.0,
         fy_px: 100.0,
@@ -425,7 +460,8 @@ fn update_mesh_handles_growing_shrinking_and_empty_meshes() {
     assert_eq!(centre(&mut r), [0, 0, 0]);
 
     // Grow: a 20 × 20 sheet over the centre (400 vertices instead of 4).
-    let grid = shapes::grid_surface(20, 20, &shapes::flat_grid_positions(20, 20, 0.01, 0.01)).unwrap();
+    let grid =
+        shapes::grid_surface(20, 20, &shapes::flat_grid_positions(20, 20, 0.01, 0.01)).unwrap();
     r.update_mesh(handle, &grid).unwrap();
     assert_eq!(centre(&mut r), [255, 255, 255]);
     let grown = r.render(&scene, &[view]).unwrap();
@@ -461,7 +497,8 @@ fn update_mesh_handles_growing_shrinking_and_empty_meshes() {
         let polyline: Vec<[f32; 3]> = (0..n)
             .map(|i| [-0.02 + 0.04 * i as f32 / (n - 1) as f32, 0.0, 0.0])
             .collect();
-        r.update_mesh(handle, &shapes::tube(&polyline, 0.002, 8)).unwrap();
+        r.update_mesh(handle, &shapes::tube(&polyline, 0.002, 8))
+            .unwrap();
         assert_eq!(centre(&mut r), [255, 255, 255], "tube of {n} points");
     }
 }
@@ -479,7 +516,12 @@ fn lights_shade_by_distance_and_angle() {
         width_px: 100,
         height_px: 100,
     };
-    let camera = look_at(&Point3::new(0.0, 0.0, 0.1), &Point3::origin(), &Vector3::y()).unwrap();
+    let camera = look_at(
+        &Point3::new(0.0, 0.0, 0.1),
+        &Point3::origin(),
+        &Vector3::y(),
+    )
+    .unwrap();
     let light = |z: f64| Light {
         position_world: Point3::new(0.0, 0.0, z),
         color: [1.0; 3],
@@ -498,7 +540,12 @@ fn lights_shade_by_distance_and_angle() {
     let near = render(&mut r, vec![light(0.05)]);
     let far = render(&mut r, vec![light(0.1)]);
     let centre = |i: &Image| i.pixel(50, 50).unwrap()[0];
-    assert!(centre(&near) > centre(&far) + 20, "{} {}", centre(&near), centre(&far));
+    assert!(
+        centre(&near) > centre(&far) + 20,
+        "{} {}",
+        centre(&near),
+        centre(&far)
+    );
     // Off-axis points are dimmer (farther and at a grazing angle).
     assert!(near.pixel(95, 50).unwrap()[0] < centre(&near));
     // A light under the plane does not light its top (back-face culling keeps the top).
@@ -523,15 +570,14 @@ fn errors_say_what_went_wrong() {
     let mesh = r.create_mesh(&shapes::uv_sphere(0.01, 8)).unwrap();
     let material = r.create_material(&Material::default()).unwrap();
     let (pose, k) = odd_camera();
-    let bad_view = View::new(
-        pose,
-        PinholeIntrinsics {
-            width_px: 0,
-            ..k
-        },
+    let bad_view = View::new(pose, PinholeIntrinsics { width_px: 0, ..k });
+    let e = r
+        .render(&flat_scene(), &[View::new(pose, k), bad_view])
+        .unwrap_err();
+    assert!(
+        matches!(e, RenderError::InvalidView { index: 1, .. }),
+        "{e}"
     );
-    let e = r.render(&flat_scene(), &[View::new(pose, k), bad_view]).unwrap_err();
-    assert!(matches!(e, RenderError::InvalidView { index: 1, .. }), "{e}");
     assert!(e.to_string().contains("image size 0 × 200 px"), "{e}");
     let e = r
         .render(
@@ -555,7 +601,10 @@ fn errors_say_what_went_wrong() {
         ..flat_scene()
     };
     let e = r.render(&scene, &[View::new(pose, k)]).unwrap_err();
-    assert_eq!(e.to_string(), "unknown mesh handle 3 (this renderer has 1 meshes)");
+    assert_eq!(
+        e.to_string(),
+        "unknown mesh handle 3 (this renderer has 1 meshes)"
+    );
 
     let light = Light {
         position_world: Point3::origin(),
@@ -569,7 +618,10 @@ fn errors_say_what_went_wrong() {
         ..flat_scene()
     };
     let e = r.render(&scene, &[View::new(pose, k)]).unwrap_err();
-    assert_eq!(e.to_string(), "invalid scene: 9 lights, at most 8 are supported");
+    assert_eq!(
+        e.to_string(),
+        "invalid scene: 9 lights, at most 8 are supported"
+    );
 
     let scene = Scene {
         instances: vec![Instance {
@@ -605,7 +657,10 @@ fn child_without_vulkan_driver() {
     let e = Renderer::new(RendererOptions::default()).err().unwrap();
     let text = e.to_string();
     assert!(matches!(e, RenderError::NoAdapter { .. }), "{text}");
-    assert!(text.starts_with("no wgpu adapter found (tried: vulkan: "), "{text}");
+    assert!(
+        text.starts_with("no wgpu adapter found (tried: vulkan: "),
+        "{text}"
+    );
     assert!(text.contains("install mesa-vulkan-drivers"), "{text}");
 }
 
@@ -613,7 +668,12 @@ fn child_without_vulkan_driver() {
 fn a_missing_vulkan_driver_gives_a_clear_error() {
     // As on a machine without mesa-vulkan-drivers: the Vulkan loader finds no driver.
     let output = std::process::Command::new(std::env::current_exe().unwrap())
-        .args(["--exact", "child_without_vulkan_driver", "--nocapture", "--test-threads=1"])
+        .args([
+            "--exact",
+            "child_without_vulkan_driver",
+            "--nocapture",
+            "--test-threads=1",
+        ])
         .env("SRT_RENDER_EXPECT_NO_ADAPTER", "1")
         .env("WGPU_BACKEND", "vulkan")
         .env("VK_ICD_FILENAMES", "/nonexistent/icd.json")
@@ -626,4 +686,34 @@ fn a_missing_vulkan_driver_gives_a_clear_error() {
         "child failed:\n{stdout}\n{}",
         String::from_utf8_lossy(&output.stderr)
     );
+}
+
+#[test]
+fn depth_prepass_draws_the_same_image() {
+    let render = |depth_prepass: bool| {
+        let mut r = Renderer::new(RendererOptions {
+            depth_prepass,
+            ..Default::default()
+        })
+        .unwrap();
+        let mut demo = DemoScene::new(&mut r).unwrap();
+        demo.update(&mut r, 0.7).unwrap();
+        r.render(demo.scene(), &demo.views((320, 256), (160, 120)))
+            .unwrap()
+    };
+    let (plain, prepass) = (render(false), render(true));
+    for (a, b) in plain.iter().zip(&prepass) {
+        let differing = a
+            .rgb
+            .chunks_exact(3)
+            .zip(b.rgb.chunks_exact(3))
+            .filter(|(p, q)| p != q)
+            .count();
+        // Only depth ties (coplanar surfaces) may resolve differently.
+        let pixels = (a.width_px * a.height_px) as usize;
+        assert!(
+            differing * 1000 < pixels,
+            "{differing} of {pixels} pixels differ"
+        );
+    }
 }
