@@ -1,6 +1,6 @@
 //! Times render + readback of the demo scene's four cameras (no criterion, for profiling).
 //!
-//! `cargo run -p srt-render --release --example render_timing -- [frames] [w h ww wh] [--gl] [--msaa] [--prepass] [--no-warm-malloc]`
+//! `cargo run -p srt-render --release --example render_timing -- [frames] [w h ww wh] [--gl] [--msaa] [--no-warm-malloc]`
 
 use std::time::Instant;
 
@@ -26,7 +26,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         } else {
             BackendChoice::Auto
         },
-        depth_prepass: args.iter().any(|a| a == "--prepass"),
         warm_malloc: !args.iter().any(|a| a == "--no-warm-malloc"),
     })?;
     let mut demo = DemoScene::new(&mut renderer)?;

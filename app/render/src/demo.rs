@@ -333,7 +333,7 @@ impl DemoScene {
         for side in [-1.0, 1.0] {
             // 5 mm stereo baseline along the camera's x axis.
             views.push(View {
-                vignette: 0.6,
+                vignette: 0.4,
                 ..View::new(centre * translation(side * 0.0025, 0.0, 0.0), endoscope)
             });
         }
@@ -344,7 +344,7 @@ impl DemoScene {
                 * translation(0.0, -0.014, -0.02)
                 * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -0.4);
             views.push(View {
-                vignette: 0.3,
+                vignette: 0.2,
                 ..View::new(camera, wrist)
             });
         }

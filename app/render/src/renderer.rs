@@ -40,9 +40,6 @@ pub struct RendererOptions {
     pub msaa_samples: u32,
     /// Which backend to use.
     pub backend: BackendChoice,
-    /// Draw every view's depth first, then shade only the visible surfaces. Costs a second
-    /// vertex pass; pays off only when much is hidden behind other surfaces.
-    pub depth_prepass: bool,
     /// Raise glibc malloc's trim and mmap thresholds once, by allocating and freeing one
     /// 16 MiB block (glibc adapts its thresholds to freed mmap-sized blocks). Mesa's
     /// software rasteriser allocates and frees vertex buffers per draw; with the default
@@ -57,7 +54,6 @@ impl Default for RendererOptions {
         RendererOptions {
             msaa_samples: 1,
             backend: BackendChoice::Auto,
-            depth_prepass: false,
             warm_malloc: true,
         }
     }
@@ -181,19 +177,8 @@ struct GpuMaterial {
     textured: bool,
 }
 
-/// Which pass a pipeline draws in.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-enum PassKind {
-    /// Shade with depth test and write (no prepass).
-    Shade,
-    /// Depth only: the prepass that lets the shading pass run each pixel's shader once.
-    DepthOnly,
-    /// Shade the surfaces the prepass left visible (depth equal, no depth write).
-    ShadeAfterPrepass,
-}
-
-/// Pipeline variant: light count, double-sided, textured, pass.
-type PipelineKey = (usize, bool, bool, PassKind);
+/// Pipeline variant: light count, double-sided, textured.
+type PipelineKey = (usize, bool, bool);
 
 /// Render targets for one view slot, kept while its size does not change.
 struct Target {
@@ -212,7 +197,6 @@ pub struct Renderer {
     queue: wgpu::Queue,
     adapter_info: wgpu::AdapterInfo,
     msaa_samples: u32,
-    depth_prepass: bool,
     shader: wgpu::ShaderModule,
     pipeline_layout: wgpu::PipelineLayout,
     /// Pipelines by variant, compiled on first use (each is specialised so llvmpipe runs
@@ -309,7 +293,7 @@ fn create_pipeline(
     shader: &wgpu::ShaderModule,
     layout: &wgpu::PipelineLayout,
     msaa_samples: u32,
-    (light_count, double_sided, textured, kind): PipelineKey,
+    (light_count, double_sided, textured): PipelineKey,
 ) -> wgpu::RenderPipeline {
     let vertex_attributes =
         wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2];
@@ -343,14 +327,9 @@ fn create_pipeline(
         },
         depth_stencil: Some(wgpu::DepthStencilState {
             format: DEPTH_FORMAT,
-            depth_write_enabled: Some(kind != PassKind::ShadeAfterPrepass),
-            // Reversed z: nearer is larger. After the prepass only the nearest surface,
-            // rasterised identically (same vertex shader, @invariant position), passes.
-            depth_compare: Some(if kind == PassKind::ShadeAfterPrepass {
-                wgpu::CompareFunction::Equal
-            } else {
-                wgpu::CompareFunction::Greater
-            }),
+            depth_write_enabled: Some(true),
+            // Reversed z: nearer is larger.
+            depth_compare: Some(wgpu::CompareFunction::Greater),
             stencil: Default::default(),
             bias: Default::default(),
         }),
@@ -361,27 +340,15 @@ fn create_pipeline(
         },
         fragment: Some(wgpu::FragmentState {
             module: shader,
-            entry_point: Some(if kind == PassKind::DepthOnly {
-                "fs_depth_only"
-            } else {
-                "fs_main"
-            }),
+            entry_point: Some("fs_main"),
             compilation_options: wgpu::PipelineCompilationOptions {
-                constants: if kind == PassKind::DepthOnly {
-                    &[]
-                } else {
-                    &constants
-                },
+                constants: &constants,
                 ..Default::default()
             },
             targets: &[Some(wgpu::ColorTargetState {
                 format: COLOR_FORMAT,
                 blend: None,
-                write_mask: if kind == PassKind::DepthOnly {
-                    wgpu::ColorWrites::empty()
-                } else {
-                    wgpu::ColorWrites::ALL
-                },
+                write_mask: wgpu::ColorWrites::ALL,
             })],
         }),
         multiview_mask: None,
@@ -462,11 +429,7 @@ impl Renderer {
         options: RendererOptions,
         errors: Arc<Mutex<Vec<String>>>,
     ) -> Result<Renderer, RenderError> {
-        let RendererOptions {
-            msaa_samples,
-            depth_prepass,
-            ..
-        } = options;
+        let msaa_samples = options.msaa_samples;
         let uniform_entry = |binding, dynamic, size: u64, visibility| wgpu::BindGroupLayoutEntry {
             binding,
             visibility,
@@ -559,7 +522,7 @@ impl Renderer {
         );
         // The common case up front, so shader problems surface in `new`.
         let mut pipelines = HashMap::new();
-        let key = (1, false, true, PassKind::Shade);
+        let key = (1, false, true);
         pipelines.insert(
             key,
             create_pipeline(&device, &shader, &pipeline_layout, msaa_samples, key),
@@ -570,7 +533,6 @@ impl Renderer {
             queue,
             adapter_info,
             msaa_samples,
-            depth_prepass,
             shader,
             pipeline_layout,
             pipelines,
@@ -742,7 +704,12 @@ impl Renderer {
         let [r, g, b] = srgb3_to_linear(material.base_color);
         let uniform = MaterialGpu {
             base_color: [r, g, b, 1.0],
-            params: [material.specular, material.shininess, 0.0, 0.0],
+            params: [
+                material.specular,
+                material.shininess * std::f32::consts::LOG2_E,
+                0.0,
+                0.0,
+            ],
         };
         let buffer = self
             .device
@@ -938,33 +905,18 @@ impl Renderer {
             self.ensure_target(slot, v.intrinsics.width_px, v.intrinsics.height_px);
         }
         let light_count = scene.lights.len();
-        let prepass = self.depth_prepass;
         for inst in &scene.instances {
             let m = &self.materials[inst.material.0 as usize];
-            let keys = if prepass {
-                [
-                    (
-                        light_count,
-                        m.double_sided,
-                        m.textured,
-                        PassKind::ShadeAfterPrepass,
-                    ),
-                    (0, m.double_sided, false, PassKind::DepthOnly),
-                ]
-            } else {
-                [(light_count, m.double_sided, m.textured, PassKind::Shade); 2]
-            };
-            for key in keys {
-                if !self.pipelines.contains_key(&key) {
-                    let pipeline = create_pipeline(
-                        &self.device,
-                        &self.shader,
-                        &self.pipeline_layout,
-                        self.msaa_samples,
-                        key,
-                    );
-                    self.pipelines.insert(key, pipeline);
-                }
+            let key = (light_count, m.double_sided, m.textured);
+            if !self.pipelines.contains_key(&key) {
+                let pipeline = create_pipeline(
+                    &self.device,
+                    &self.shader,
+                    &self.pipeline_layout,
+                    self.msaa_samples,
+                    key,
+                );
+                self.pipelines.insert(key, pipeline);
             }
         }
         self.build_draw_lists(scene, views);
@@ -1041,49 +993,37 @@ impl Renderer {
                     &self.view_uniforms.bind_group,
                     &[self.view_uniforms.offset(slot)],
                 );
-                let kinds: &[PassKind] = if prepass {
-                    &[PassKind::DepthOnly, PassKind::ShadeAfterPrepass]
-                } else {
-                    &[PassKind::Shade]
-                };
-                for &kind in kinds {
-                    let (mut bound_pipeline, mut bound_material, mut bound_mesh) =
-                        (None, None, None);
-                    for &i in &self.draw_lists[slot] {
-                        let inst = &scene.instances[i];
-                        let mesh = &self.meshes[inst.mesh.0 as usize];
-                        let material = &self.materials[inst.material.0 as usize];
-                        let key = if kind == PassKind::DepthOnly {
-                            (0, material.double_sided, false, kind)
-                        } else {
-                            (light_count, material.double_sided, material.textured, kind)
+                let (mut bound_pipeline, mut bound_material, mut bound_mesh) = (None, None, None);
+                for &i in &self.draw_lists[slot] {
+                    let inst = &scene.instances[i];
+                    let mesh = &self.meshes[inst.mesh.0 as usize];
+                    let material = &self.materials[inst.material.0 as usize];
+                    let key = (light_count, material.double_sided, material.textured);
+                    if bound_pipeline != Some(key) {
+                        let Some(pipeline) = self.pipelines.get(&key) else {
+                            continue;
                         };
-                        if bound_pipeline != Some(key) {
-                            let Some(pipeline) = self.pipelines.get(&key) else {
-                                continue;
-                            };
-                            pass.set_pipeline(pipeline);
-                            bound_pipeline = Some(key);
-                        }
-                        if bound_material != Some(inst.material) {
-                            pass.set_bind_group(2, &material.bind_group, &[]);
-                            bound_material = Some(inst.material);
-                        }
-                        if bound_mesh != Some(inst.mesh) {
-                            pass.set_vertex_buffer(0, mesh.vertex_buffer.slice(..));
-                            pass.set_index_buffer(
-                                mesh.index_buffer.slice(..),
-                                wgpu::IndexFormat::Uint32,
-                            );
-                            bound_mesh = Some(inst.mesh);
-                        }
-                        pass.set_bind_group(
-                            1,
-                            &self.instance_uniforms.bind_group,
-                            &[self.instance_uniforms.offset(i)],
-                        );
-                        pass.draw_indexed(0..mesh.index_count, 0, 0..1);
+                        pass.set_pipeline(pipeline);
+                        bound_pipeline = Some(key);
                     }
+                    if bound_material != Some(inst.material) {
+                        pass.set_bind_group(2, &material.bind_group, &[]);
+                        bound_material = Some(inst.material);
+                    }
+                    if bound_mesh != Some(inst.mesh) {
+                        pass.set_vertex_buffer(0, mesh.vertex_buffer.slice(..));
+                        pass.set_index_buffer(
+                            mesh.index_buffer.slice(..),
+                            wgpu::IndexFormat::Uint32,
+                        );
+                        bound_mesh = Some(inst.mesh);
+                    }
+                    pass.set_bind_group(
+                        1,
+                        &self.instance_uniforms.bind_group,
+                        &[self.instance_uniforms.offset(i)],
+                    );
+                    pass.draw_indexed(0..mesh.index_count, 0, 0..1);
                 }
             }
         }

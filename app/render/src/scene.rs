@@ -23,7 +23,8 @@ pub struct Material {
     pub texture: TextureKind,
     /// Specular strength 0..(about 1); white highlights, as on metal and wet tissue.
     pub specular: f32,
-    /// Blinn-Phong exponent; larger is a tighter highlight.
+    /// Blinn-Phong exponent s (≥ 1); larger is a tighter highlight. The lobe is evaluated
+    /// as exp(s·(n·h − 1)), which matches (n·h)^s near the highlight.
     pub shininess: f32,
     /// Draw back faces too (lit as seen from behind), e.g. for open sheets; otherwise back
     /// faces are culled.
@@ -136,8 +137,8 @@ pub struct View {
     pub near_m: f32,
     /// Far clipping distance along z, metres (> `near_m`).
     pub far_m: f32,
-    /// Lens vignetting: brightness falls as 1 / (1 + k·r²)² with r = 1 at the image corners
-    /// (measured from the principal point). 0 disables it; 0.5 is endoscope-like.
+    /// Lens vignetting k: brightness is scaled by (1 − k·r²)², with r = 1 at the image
+    /// corners (measured from the principal point). 0 disables it; 0.4 is endoscope-like.
     pub vignette: f32,
 }
 

@@ -35,7 +35,7 @@ struct InstanceUniform {
 struct MaterialUniform {
     // rgb: linear base colour.
     base_color: vec4<f32>,
-    // x: specular strength, y: shininess exponent.
+    // x: specular strength, y: shininess exponent × log2(e).
     params: vec4<f32>,
 }
 
@@ -52,8 +52,7 @@ struct VertexIn {
 }
 
 struct VertexOut {
-    // Invariant: the depth prepass and the shading pass must rasterise identically.
-    @builtin(position) @invariant clip: vec4<f32>,
+    @builtin(position) clip: vec4<f32>,
     // Packed into two vec4s (xyz + one uv component each): llvmpipe's triangle setup
     // costs per interpolated vec4.
     @location(0) position_world_u: vec4<f32>,
@@ -85,7 +84,7 @@ fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) ve
         albedo *= textureSample(albedo_texture, albedo_sampler, uv).rgb;
     }
     let specular = material.params.x;
-    let shininess = material.params.y;
+    let shininess_log2e = material.params.y;
     var color = view.ambient.rgb * albedo;
     for (var i = 0u; i < min(LIGHT_COUNT, MAX_LIGHTS); i++) {
         let light = view.lights[i];
@@ -99,17 +98,15 @@ fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) ve
         let attenuation = window * window * inv_d * inv_d;
         let n_dot_l = max(dot(n, l), 0.0);
         let h = normalize(l + to_eye);
-        let spec = select(0.0, specular * pow(max(dot(n, h), 0.0), shininess), n_dot_l > 0.0);
+        // exp(s·(x − 1)) for x^s: the same lobe near the peak, one exp2 instead of pow's
+        // log2 and exp2 (a measurable share of llvmpipe's time).
+        let lobe = exp2(shininess_log2e * (dot(n, h) - 1.0));
+        let spec = select(0.0, specular * lobe, n_dot_l > 0.0);
         color += light.color.rgb * attenuation * (albedo * n_dot_l + vec3<f32>(spec));
     }
     let r = in.clip.xy - view.vignette.xy;
     let r2 = dot(r, r) * view.vignette.z;
-    let fall = 1.0 / (1.0 + view.vignette.w * r2);
+    let fall = max(1.0 - view.vignette.w * r2, 0.0);
     return vec4<f32>(color * fall * fall, 1.0);
 }
 
-// The depth prepass writes no colour.
-@fragment
-fn fs_depth_only() -> @location(0) vec4<f32> {
-    return vec4<f32>(0.0);
-}

@@ -687,33 +687,3 @@ fn a_missing_vulkan_driver_gives_a_clear_error() {
         String::from_utf8_lossy(&output.stderr)
     );
 }
-
-#[test]
-fn depth_prepass_draws_the_same_image() {
-    let render = |depth_prepass: bool| {
-        let mut r = Renderer::new(RendererOptions {
-            depth_prepass,
-            ..Default::default()
-        })
-        .unwrap();
-        let mut demo = DemoScene::new(&mut r).unwrap();
-        demo.update(&mut r, 0.7).unwrap();
-        r.render(demo.scene(), &demo.views((320, 256), (160, 120)))
-            .unwrap()
-    };
-    let (plain, prepass) = (render(false), render(true));
-    for (a, b) in plain.iter().zip(&prepass) {
-        let differing = a
-            .rgb
-            .chunks_exact(3)
-            .zip(b.rgb.chunks_exact(3))
-            .filter(|(p, q)| p != q)
-            .count();
-        // Only depth ties (coplanar surfaces) may resolve differently.
-        let pixels = (a.width_px * a.height_px) as usize;
-        assert!(
-            differing * 1000 < pixels,
-            "{differing} of {pixels} pixels differ"
-        );
-    }
-}
