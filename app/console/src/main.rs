@@ -11,6 +11,8 @@ use srt_sim::error_model::ErrorPreset;
 use srt_sim::model::RobotModel;
 use srt_sim::repeatability::{self, RepeatabilityConfig};
 
+mod render_cmd;
+
 /// SRT Console: record, label, and run imitation-learning policies on the dVRK under
 /// supervision.
 #[derive(Debug, Parser)]
@@ -23,6 +25,9 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Renders each task's scene from each of the four cameras to PNG files (what a policy
+    /// sees), e.g. into `screenshots/sim/`.
+    Render(render_cmd::RenderArgs),
     /// The paper's repeatability experiment (Table 1) on the simulated dVRK: record an
     /// infinity sign in the reference set-up, move the set-up joints, replay it in each
     /// action representation, and print the tracking RMSE of the true tool tips (mm).
@@ -48,6 +53,7 @@ enum Command {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Render(args) => render_cmd::run(&args),
         Command::Repeatability {
             json,
             preset,

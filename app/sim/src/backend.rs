@@ -13,9 +13,14 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use srt_core::backend::{BackendError, RobotBackend, RobotCommand, RobotState};
+use srt_core::camera::{CameraError, CameraFrame, CameraId, CameraSource};
 use srt_core::time::{Clock, Timestamp};
+use srt_render::RendererOptions;
 
+use crate::cameras::{CameraRigConfig, camera_views};
+use crate::render::{RenderInput, SimRenderer};
 use crate::robot::SimRobot;
+use crate::simulator::Simulator;
 
 /// What the backend thread steps: the robot alone, or the robot with its scene.
 pub trait SimulationCore: Send + 'static {
@@ -27,6 +32,10 @@ pub trait SimulationCore: Send + 'static {
     fn command(&mut self, command: RobotCommand) -> Result<(), BackendError>;
     /// The robot state, stamped `measured_at`.
     fn state(&mut self, measured_at: Timestamp) -> RobotState;
+    /// What the cameras would see now, if this core has a scene to show.
+    fn render_input(&self) -> Option<RenderInput> {
+        None
+    }
 }
 
 impl SimulationCore for SimRobot {
@@ -44,6 +53,37 @@ impl SimulationCore for SimRobot {
     }
 }
 
+/// A task simulation (robot + scene) seen by the camera rig: what the GUI runs.
+pub struct TaskSimulation {
+    /// The robot and its scene.
+    pub simulator: Simulator,
+    /// The cameras.
+    pub rig: CameraRigConfig,
+}
+
+impl SimulationCore for TaskSimulation {
+    fn step(&mut self) {
+        self.simulator.step();
+    }
+    fn step_s(&self) -> f64 {
+        self.simulator.robot().config().step_s
+    }
+    fn command(&mut self, command: RobotCommand) -> Result<(), BackendError> {
+        self.simulator.robot_mut().command(command)
+    }
+    fn state(&mut self, measured_at: Timestamp) -> RobotState {
+        self.simulator.robot_mut().state(measured_at)
+    }
+    fn render_input(&self) -> Option<RenderInput> {
+        let robot = self.simulator.robot();
+        Some(RenderInput {
+            visuals: self.simulator.scene().visuals(),
+            world_from_workspace: robot.world_from_workspace(),
+            views: camera_views(robot, &self.rig),
+        })
+    }
+}
+
 /// Settings of the real-time backend.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SimBackendConfig {
@@ -54,6 +94,10 @@ pub struct SimBackendConfig {
     /// If the simulation falls further behind the clock than this, it skips ahead (and
     /// counts an overrun) rather than racing to catch up, seconds.
     pub max_lag_s: f64,
+    /// Camera frame rate, frames per second; 0 renders no cameras.
+    pub camera_fps: f64,
+    /// Renderer settings for the cameras.
+    pub renderer: RendererOptions,
 }
 
 impl Default for SimBackendConfig {
@@ -62,12 +106,20 @@ impl Default for SimBackendConfig {
             state_period_s: 0.01,
             command_capacity: 256,
             max_lag_s: 0.25,
+            camera_fps: 30.0,
+            renderer: RendererOptions::default(),
         }
     }
 }
 
 struct Shared {
     latest: Mutex<Option<RobotState>>,
+    /// The newest scene capture waiting for the renderer, with its capture time.
+    render_input: Mutex<Option<(RenderInput, Timestamp)>>,
+    /// The newest rendered frame of each camera, in [`CameraId::ALL`] order.
+    frames: [Mutex<Option<CameraFrame>>; 4],
+    /// Why the cameras stopped, if they did.
+    cameras_ended: Mutex<Option<String>>,
     stop: AtomicBool,
     /// Why the thread ended, if it ended on its own.
     ended: Mutex<Option<String>>,
@@ -79,6 +131,33 @@ pub struct SimBackend {
     shared: Arc<Shared>,
     commands: SyncSender<RobotCommand>,
     thread: Option<JoinHandle<()>>,
+    render_thread: Option<JoinHandle<()>>,
+}
+
+/// One simulated camera, reading the render thread's newest frame.
+pub struct SimCamera {
+    camera: CameraId,
+    shared: Arc<Shared>,
+}
+
+impl CameraSource for SimCamera {
+    fn camera(&self) -> CameraId {
+        self.camera
+    }
+
+    fn latest(&mut self) -> Result<Option<CameraFrame>, CameraError> {
+        if let Some(reason) = lock(&self.shared.cameras_ended).clone() {
+            return Err(CameraError::Stopped {
+                camera: self.camera,
+                reason,
+            });
+        }
+        let index = CameraId::ALL
+            .iter()
+            .position(|c| *c == self.camera)
+            .unwrap_or(0);
+        Ok(lock(&self.shared.frames[index]).take())
+    }
 }
 
 impl SimBackend {
@@ -91,10 +170,29 @@ impl SimBackend {
         let (commands, receiver) = mpsc::sync_channel(config.command_capacity.max(1));
         let shared = Arc::new(Shared {
             latest: Mutex::new(None),
+            render_input: Mutex::new(None),
+            frames: std::array::from_fn(|_| Mutex::new(None)),
+            cameras_ended: Mutex::new(None),
             stop: AtomicBool::new(false),
             ended: Mutex::new(None),
             overruns: AtomicU64::new(0),
         });
+        let render_thread = if config.camera_fps > 0.0 && core.render_input().is_some() {
+            let render_shared = Arc::clone(&shared);
+            let options = config.renderer;
+            Some(
+                std::thread::Builder::new()
+                    .name("srt-sim-render".to_owned())
+                    .spawn(move || render_loop(options, &render_shared))
+                    .map_err(|e| BackendError::Disconnected {
+                        backend: "simulator".to_owned(),
+                        reason: format!("cannot start the camera thread: {e}"),
+                    })?,
+            )
+        } else {
+            *lock(&shared.cameras_ended) = Some("this simulation renders no cameras".to_owned());
+            None
+        };
         let thread_shared = Arc::clone(&shared);
         let thread = std::thread::Builder::new()
             .name("srt-sim".to_owned())
@@ -107,7 +205,19 @@ impl SimBackend {
             shared,
             commands,
             thread: Some(thread),
+            render_thread,
         })
+    }
+
+    /// The four cameras, in [`CameraId::ALL`] order.
+    pub fn cameras(&self) -> Vec<SimCamera> {
+        CameraId::ALL
+            .iter()
+            .map(|camera| SimCamera {
+                camera: *camera,
+                shared: Arc::clone(&self.shared),
+            })
+            .collect()
     }
 
     /// How many times the simulation fell too far behind the clock and skipped ahead.
@@ -119,10 +229,15 @@ impl SimBackend {
     /// `latest_state` reports a disconnection.
     pub fn stop(&mut self) {
         self.shared.stop.store(true, Ordering::Relaxed);
-        if let Some(thread) = self.thread.take() {
-            if thread.join().is_err() {
-                *lock(&self.shared.ended) = Some("the simulator thread panicked".to_owned());
-            }
+        if let Some(thread) = self.thread.take()
+            && thread.join().is_err()
+        {
+            *lock(&self.shared.ended) = Some("the simulator thread panicked".to_owned());
+        }
+        if let Some(thread) = self.render_thread.take()
+            && thread.join().is_err()
+        {
+            *lock(&self.shared.cameras_ended) = Some("the camera thread panicked".to_owned());
         }
     }
 }
@@ -149,6 +264,12 @@ fn run<C: SimulationCore>(
     let start = clock.now();
     let mut sim_time_s = 0.0;
     let mut next_publish_s = 0.0;
+    let camera_period_s = if config.camera_fps > 0.0 {
+        1.0 / config.camera_fps
+    } else {
+        f64::INFINITY
+    };
+    let mut next_capture_s = 0.0;
     while !shared.stop.load(Ordering::Relaxed) {
         while let Ok(command) = commands.try_recv() {
             // A refusal is already on the arm's error list for the next state.
@@ -167,10 +288,52 @@ fn run<C: SimulationCore>(
                 *lock(&shared.latest) = Some(state);
                 next_publish_s = sim_time_s + config.state_period_s;
             }
+            if sim_time_s + 1e-9 >= next_capture_s {
+                // Only the capture is taken here; rendering happens on its own thread.
+                if let Some(input) = core.render_input() {
+                    *lock(&shared.render_input) = Some((input, start.add_secs_f64(sim_time_s)));
+                }
+                next_capture_s = sim_time_s + camera_period_s;
+            }
         }
         std::thread::sleep(Duration::from_micros(500));
     }
     *lock(&shared.ended) = Some("the simulator was stopped".to_owned());
+}
+
+fn render_loop(options: RendererOptions, shared: &Shared) {
+    let mut renderer = match SimRenderer::new(options) {
+        Ok(r) => r,
+        Err(e) => {
+            *lock(&shared.cameras_ended) = Some(format!("cannot render the cameras: {e}"));
+            return;
+        }
+    };
+    let mut sequence = 0;
+    while !shared.stop.load(Ordering::Relaxed) {
+        let Some((input, captured_at)) = lock(&shared.render_input).take() else {
+            std::thread::sleep(Duration::from_millis(1));
+            continue;
+        };
+        match renderer.render(
+            &input.visuals,
+            &input.world_from_workspace,
+            &input.views,
+            captured_at,
+            sequence,
+        ) {
+            Ok(frames) => {
+                for (slot, frame) in shared.frames.iter().zip(frames) {
+                    *lock(slot) = Some(frame);
+                }
+                sequence += 1;
+            }
+            Err(e) => {
+                *lock(&shared.cameras_ended) = Some(format!("rendering failed: {e}"));
+                return;
+            }
+        }
+    }
 }
 
 impl RobotBackend for SimBackend {
@@ -229,10 +392,10 @@ mod tests {
         for _ in 0..2000 {
             clock.advance_s(0.01);
             std::thread::sleep(Duration::from_millis(2));
-            if let Some(state) = backend.latest_state().unwrap() {
-                if done(&state) {
-                    return state;
-                }
+            if let Some(state) = backend.latest_state().unwrap()
+                && done(&state)
+            {
+                return state;
             }
         }
         panic!("condition not reached");

@@ -79,7 +79,7 @@ impl CameraRigConfig {
             ("wrist_mount_radial_m", self.wrist_mount_radial_m),
             ("wrist_look_ahead_m", self.wrist_look_ahead_m),
         ] {
-            if !(v >= 0.0 && v < 0.5) {
+            if !(0.0..0.5).contains(&v) {
                 return Err(format!("{name} must be in [0, 0.5) m, got {v}"));
             }
         }

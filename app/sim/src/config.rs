@@ -234,6 +234,7 @@ fn split(prefix: &str, message: &str) -> (String, String) {
 }
 
 #[cfg(test)]
+#[allow(clippy::float_cmp)] // overrides must come through exactly
 mod tests {
     use super::*;
 

@@ -13,6 +13,7 @@ pub mod dvrk_data;
 pub mod error_model;
 pub mod kinematics;
 pub mod model;
+pub mod render;
 pub mod repeatability;
 pub mod robot;
 pub mod scene;
