@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
-"""Prints the median of every criterion benchmark in target/criterion, and its share of the
-10 ms control period (the per-tick budget is 50 us, 0.5 %)."""
+"""Prints the median of every criterion benchmark in target/criterion, its share of the
+10 ms control period (the per-tick budget is 50 us, 0.5 %), and its rate per second (the
+simulator's frame benches: goal 60 Hz at 224x224, 30 Hz at default resolutions)."""
 import json
 import pathlib
 import sys
@@ -15,7 +16,7 @@ for est in sorted(root.glob("**/new/estimates.json")):
 if not rows:
     sys.exit("no criterion results under target/criterion")
 width = max(len(name) for name, _ in rows)
-print(f"{'benchmark':<{width}}  {'median':>12}  {'of 10 ms':>9}")
+print(f"{'benchmark':<{width}}  {'median':>12}  {'of 10 ms':>9}  {'per s':>10}")
 for name, ns in rows:
-    shown = f"{ns / 1e3:.3f} us" if ns >= 1e3 else f"{ns:.1f} ns"
-    print(f"{name:<{width}}  {shown:>12}  {100 * ns / CONTROL_PERIOD_NS:>8.3f}%")
+    shown = f"{ns / 1e6:.2f} ms" if ns >= 1e6 else (f"{ns / 1e3:.3f} us" if ns >= 1e3 else f"{ns:.1f} ns")
+    print(f"{name:<{width}}  {shown:>12}  {100 * ns / CONTROL_PERIOD_NS:>8.3f}%  {1e9 / ns:>10.1f}")
