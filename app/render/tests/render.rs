@@ -687,3 +687,17 @@ fn a_missing_vulkan_driver_gives_a_clear_error() {
         String::from_utf8_lossy(&output.stderr)
     );
 }
+
+#[test]
+fn renderer_can_move_to_a_render_thread() {
+    fn assert_send<T: Send>() {}
+    assert_send::<Renderer>();
+    let handle = std::thread::spawn(|| {
+        let mut r = renderer(BackendChoice::Auto, 1);
+        let (pose, k) = odd_camera();
+        r.render(&flat_scene(), &[View::new(pose, k)])
+            .unwrap()
+            .len()
+    });
+    assert_eq!(handle.join().unwrap(), 1);
+}
