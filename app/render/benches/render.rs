@@ -11,7 +11,8 @@ use srt_render::{BackendChoice, Renderer, RendererOptions};
 
 fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("render");
-    group.sample_size(20);
+    // Ten samples (criterion's minimum) keep the 4× MSAA default-resolution cases short in CI.
+    group.sample_size(10);
     for (backend, backend_name) in [(BackendChoice::Vulkan, "vulkan"), (BackendChoice::Gl, "gl")] {
         for msaa_samples in [1, 4] {
             let mut renderer = match Renderer::new(RendererOptions {
