@@ -8,7 +8,8 @@ pub enum RenderError {
     /// No wgpu adapter could be created on any backend that was tried.
     #[error(
         "no wgpu adapter found (tried: {tried}); install mesa-vulkan-drivers and libvulkan1 \
-         (lavapipe), or set WGPU_BACKEND=gl to use Mesa's llvmpipe"
+         (Vulkan, lavapipe) or libegl1, libegl-mesa0 and libgl1-mesa-dri (GL, llvmpipe); \
+         WGPU_BACKEND=gl or WGPU_BACKEND=vulkan picks one"
     )]
     NoAdapter {
         /// Each backend tried and why it failed, e.g. "vulkan: no suitable adapter".

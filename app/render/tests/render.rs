@@ -19,6 +19,9 @@ use srt_render::{
     Scene, View, shapes,
 };
 
+/// Both software backends, so neither path goes untested.
+const BACKENDS: [BackendChoice; 2] = [BackendChoice::Gl, BackendChoice::Vulkan];
+
 fn renderer(backend: BackendChoice, msaa_samples: u32) -> Renderer {
     Renderer::new(RendererOptions {
         msaa_samples,
@@ -265,7 +268,13 @@ fn left_and_top_of_the_camera_are_left_and_top_of_the_image() {
 
 #[test]
 fn nearer_surfaces_occlude_farther_ones_in_any_draw_order() {
-    let mut r = renderer(BackendChoice::Auto, 1);
+    for backend in BACKENDS {
+        nearer_surfaces_occlude_farther_ones_in_any_draw_order_on(backend);
+    }
+}
+
+fn nearer_surfaces_occlude_farther_ones_in_any_draw_order_on(backend: BackendChoice) {
+    let mut r = renderer(backend, 1);
     let sphere = r.create_mesh(&shapes::uv_sphere(1.0, 32)).unwrap();
     let red = r
         .create_material(&Material::matte([1.0, 0.0, 0.0]))
@@ -328,8 +337,14 @@ fn nearer_surfaces_occlude_farther_ones_in_any_draw_order() {
 
 #[test]
 fn renders_are_byte_identical() {
+    for backend in BACKENDS {
+        renders_are_byte_identical_on(backend);
+    }
+}
+
+fn renders_are_byte_identical_on(backend: BackendChoice) {
     for msaa in [1, 4] {
-        let mut a = renderer(BackendChoice::Auto, msaa);
+        let mut a = renderer(backend, msaa);
         let mut demo_a = DemoScene::new(&mut a).unwrap();
         demo_a.update(&mut a, 0.4).unwrap();
         let views = demo_a.views((320, 256), (160, 120));
@@ -337,15 +352,18 @@ fn renders_are_byte_identical() {
         let second = a.render(demo_a.scene(), &views).unwrap();
         assert!(first == second, "same renderer, msaa {msaa}");
         // A fresh renderer and a mesh round trip through another time give the same bytes.
-        let mut b = renderer(BackendChoice::Auto, msaa);
+        let mut b = renderer(backend, msaa);
         let mut demo_b = DemoScene::new(&mut b).unwrap();
         demo_b.update(&mut b, 1.3).unwrap();
         demo_b.update(&mut b, 0.4).unwrap();
         let third = b.render(demo_b.scene(), &views).unwrap();
         assert!(first == third, "fresh renderer, msaa {msaa}");
         if msaa == 4 {
-            write_png("demo_endoscope_left_msaa4.png", &first[0]);
-            write_png("demo_wrist_psm1_msaa4.png", &first[2]);
+            write_png(
+                &format!("demo_endoscope_left_{backend:?}_msaa4.png"),
+                &first[0],
+            );
+            write_png(&format!("demo_wrist_psm1_{backend:?}_msaa4.png"), &first[2]);
         }
         // And the scene is not blank: the pad is pink, the background dark.
         let [r8, g8, b8] = first[0].pixel(160, 160).unwrap();
@@ -355,7 +373,13 @@ fn renders_are_byte_identical() {
 
 #[test]
 fn views_of_different_sizes_render_in_one_call() {
-    let mut r = renderer(BackendChoice::Auto, 1);
+    for backend in BACKENDS {
+        views_of_different_sizes_render_in_one_call_on(backend);
+    }
+}
+
+fn views_of_different_sizes_render_in_one_call_on(backend: BackendChoice) {
+    let mut r = renderer(backend, 1);
     let sphere = r.create_mesh(&shapes::uv_sphere(0.01, 24)).unwrap();
     let colors = [
         [1.0, 0.0, 0.0],
@@ -430,7 +454,13 @@ fn views_of_different_sizes_render_in_one_call() {
 
 #[test]
 fn update_mesh_handles_growing_shrinking_and_empty_meshes() {
-    let mut r = renderer(BackendChoice::Auto, 1);
+    for backend in BACKENDS {
+        update_mesh_handles_growing_shrinking_and_empty_meshes_on(backend);
+    }
+}
+
+fn update_mesh_handles_growing_shrinking_and_empty_meshes_on(backend: BackendChoice) {
+    let mut r = renderer(backend, 1);
     let white = r
         .create_material(&Material::matte([1.0; 3]).double_sided())
         .unwrap();
@@ -505,7 +535,13 @@ fn update_mesh_handles_growing_shrinking_and_empty_meshes() {
 
 #[test]
 fn lights_shade_by_distance_and_angle() {
-    let mut r = renderer(BackendChoice::Auto, 1);
+    for backend in BACKENDS {
+        lights_shade_by_distance_and_angle_on(backend);
+    }
+}
+
+fn lights_shade_by_distance_and_angle_on(backend: BackendChoice) {
+    let mut r = renderer(backend, 1);
     let plane = r.create_mesh(&shapes::plane(0.2, 0.2, 1.0)).unwrap();
     let white = r.create_material(&Material::matte([1.0; 3])).unwrap();
     let k = PinholeIntrinsics {
