@@ -90,3 +90,38 @@ fn bad_input_is_a_clear_error() {
     assert!(err.contains("PSM.json: DH.joints[0].type"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn render_writes_four_camera_images_per_task() {
+    let dir = std::env::temp_dir().join(format!("srt-render-{}", std::process::id()));
+    let out = console()
+        .args(["render", "--task", "needle_handover", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for (camera, size) in [
+        ("endoscope_left", (1280, 1024)),
+        ("endoscope_right", (1280, 1024)),
+        ("wrist_psm1", (640, 480)),
+        ("wrist_psm2", (640, 480)),
+    ] {
+        let path = dir.join(format!("needle_handover_{camera}.png"));
+        let decoder =
+            png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&path).unwrap()));
+        let reader = decoder.read_info().unwrap();
+        let info = reader.info();
+        assert_eq!((info.width, info.height), size, "{}", path.display());
+    }
+    let out = console()
+        .args(["render", "--task", "juggling"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("juggling"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
