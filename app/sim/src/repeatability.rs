@@ -61,6 +61,22 @@ pub struct SujShift {
     pub delta: [f64; 6],
 }
 
+impl SujShift {
+    /// `arm`'s set-up joints moved by this shift from `reference`. PSM2 mirrors PSM1 (its
+    /// revolute joints turn the other way), so both arms move the same way across the table,
+    /// as when the whole workspace is shifted left or right.
+    pub fn applied_to(&self, arm: ArmId, reference: &[f64; 6]) -> [f64; 6] {
+        let mirror = if arm == ArmId::Psm2 { -1.0 } else { 1.0 };
+        std::array::from_fn(|j| {
+            if j == 0 {
+                reference[0] + 1e-3 * self.delta[0]
+            } else {
+                reference[j] + mirror * self.delta[j].to_radians()
+            }
+        })
+    }
+}
+
 impl Default for RepeatabilityConfig {
     fn default() -> Self {
         RepeatabilityConfig {
@@ -291,28 +307,15 @@ fn run_one(
 
     // 2. Replays.
     let reference_suj = *robot.suj_true();
-    let mut setups: Vec<(String, Option<[f64; 6]>)> = vec![("Ref config".to_owned(), None)];
-    setups.extend(
-        config
-            .shifts
-            .iter()
-            .map(|s| (s.name.clone(), Some(s.delta))),
-    );
+    let mut setups: Vec<(String, Option<&SujShift>)> = vec![("Ref config".to_owned(), None)];
+    setups.extend(config.shifts.iter().map(|s| (s.name.clone(), Some(s))));
     let mut results = Vec::new();
-    for (name, delta) in setups {
+    for (name, shift) in setups {
         let mut rcm_shift_mm = [0.0; 2];
-        if let Some(delta) = delta {
+        if let Some(shift) = shift {
             for arm in ArmId::ALL {
-                // PSM2 mirrors PSM1 so both move the same way across the table.
-                let mirror = if arm == ArmId::Psm2 { -1.0 } else { 1.0 };
                 let base = *reference_suj.psm.get(arm);
-                let q: [f64; 6] = std::array::from_fn(|j| {
-                    if j == 0 {
-                        base[0] + 1e-3 * delta[0]
-                    } else {
-                        base[j] + mirror * delta[j].to_radians()
-                    }
-                });
+                let q = shift.applied_to(arm, &base);
                 let suj = &model.suj_psm.get(arm);
                 rcm_shift_mm[arm.index()] = 1e3
                     * (suj.world_from_rcm(&q).translation.vector
