@@ -1,10 +1,10 @@
 //! Headless wgpu renderer for the simulator's cameras: the stereo endoscope and the two
 //! instrument wrist cameras, rendered from true simulated poses.
 //!
-//! - Runs without a GPU or display on Mesa's software rasterisers: llvmpipe (GL via EGL,
-//!   Debian packages `libegl1`, `libegl-mesa0`, `libgl1-mesa-dri`; the default) or lavapipe
-//!   (Vulkan, `mesa-vulkan-drivers` and `libvulkan1`; `WGPU_BACKEND=vulkan`). A real GPU is
-//!   used when there is one.
+//! - Runs without a GPU or display on Mesa's software rasterisers: lavapipe (Vulkan, Debian
+//!   packages `mesa-vulkan-drivers` and `libvulkan1`; the default) or llvmpipe (GL via EGL,
+//!   `libegl1`, `libegl-mesa0`, `libgl1-mesa-dri`; the fallback, or `WGPU_BACKEND=gl`). A
+//!   real GPU is used when there is one.
 //! - Cameras follow OpenCV (x right, y down, z forward) and
 //!   [`srt_core::camera::PinholeIntrinsics`] exactly: a camera-frame point projected with
 //!   `PinholeIntrinsics::project` is drawn at that pixel (pixel centres at integer

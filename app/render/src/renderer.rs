@@ -22,11 +22,11 @@ const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 /// Which wgpu backend to use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum BackendChoice {
-    /// `WGPU_BACKEND` if set (e.g. `gl`, `vulkan`), else GL, then Vulkan. Without a GPU
-    /// that is llvmpipe, then lavapipe: on the 2-core target llvmpipe GL measured as fast
-    /// as lavapipe or slightly faster in every bench case, needs only the preinstalled EGL
-    /// and Mesa DRI packages, and prints nothing on stderr. A GPU's GL driver wins over
-    /// llvmpipe (wgpu prefers non-CPU adapters).
+    /// `WGPU_BACKEND` if set (e.g. `gl`, `vulkan`), else Vulkan, then GL. Without a GPU
+    /// that is lavapipe, then llvmpipe. On the 2-core target the two measured within noise
+    /// of each other in every bench case (lavapipe slightly ahead in most criterion runs);
+    /// Vulkan is wgpu's primary Linux backend and uses a GPU's Vulkan driver when there is
+    /// one, and a machine without `mesa-vulkan-drivers` still falls back to GL.
     #[default]
     Auto,
     /// Vulkan only (lavapipe from `mesa-vulkan-drivers` when there is no GPU).
@@ -227,7 +227,7 @@ fn backend_order(choice: BackendChoice) -> Vec<wgpu::Backends> {
     match choice {
         BackendChoice::Auto => match wgpu::Backends::from_env() {
             Some(from_env) => vec![from_env],
-            None => vec![wgpu::Backends::GL, wgpu::Backends::VULKAN],
+            None => vec![wgpu::Backends::VULKAN, wgpu::Backends::GL],
         },
         BackendChoice::Vulkan => vec![wgpu::Backends::VULKAN],
         BackendChoice::Gl => vec![wgpu::Backends::GL],
@@ -1312,7 +1312,7 @@ mod tests {
     }
 
     #[test]
-    fn backend_order_prefers_gl_then_vulkan() {
+    fn backend_order_prefers_vulkan_then_gl() {
         assert_eq!(backend_order(BackendChoice::Gl), vec![wgpu::Backends::GL]);
         assert_eq!(
             backend_order(BackendChoice::Vulkan),
@@ -1321,7 +1321,7 @@ mod tests {
         if std::env::var_os("WGPU_BACKEND").is_none() {
             assert_eq!(
                 backend_order(BackendChoice::Auto),
-                vec![wgpu::Backends::GL, wgpu::Backends::VULKAN]
+                vec![wgpu::Backends::VULKAN, wgpu::Backends::GL]
             );
         }
     }
