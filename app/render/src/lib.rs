@@ -59,3 +59,5 @@ pub use mesh::Mesh;
 pub use renderer::{BackendChoice, MAX_LIGHTS, Renderer, RendererOptions};
 pub use scene::{Image, Instance, Light, Material, MaterialHandle, MeshHandle, Scene, View};
 pub use texture::TextureKind;
+/// The wgpu this crate is built on (pinned to 30, shared with the GUI's egui-wgpu).
+pub use wgpu;

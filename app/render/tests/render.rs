@@ -737,3 +737,41 @@ fn renderer_can_move_to_a_render_thread() {
     });
     assert_eq!(handle.join().unwrap(), 1);
 }
+
+/// Runs in a child process (see below) where no Vulkan driver can be found.
+#[test]
+fn child_falls_back_to_gl() {
+    if std::env::var_os("SRT_RENDER_EXPECT_GL_FALLBACK").is_none() {
+        return;
+    }
+    let r = Renderer::new(RendererOptions::default()).unwrap();
+    assert_eq!(
+        r.backend(),
+        wgpu::Backend::Gl,
+        "{}",
+        r.adapter_description()
+    );
+}
+
+#[test]
+fn without_a_vulkan_driver_auto_falls_back_to_gl() {
+    let mut child = std::process::Command::new(std::env::current_exe().unwrap());
+    child
+        .args([
+            "--exact",
+            "child_falls_back_to_gl",
+            "--nocapture",
+            "--test-threads=1",
+        ])
+        .env("SRT_RENDER_EXPECT_GL_FALLBACK", "1")
+        .env_remove("WGPU_BACKEND")
+        .env("VK_ICD_FILENAMES", "/nonexistent/icd.json")
+        .env("VK_DRIVER_FILES", "/nonexistent/icd.json");
+    let output = child.output().unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success() && stdout.contains("1 passed"),
+        "child failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+}
