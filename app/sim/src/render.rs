@@ -276,7 +276,7 @@ impl SimRenderer {
                     intrinsics: view.intrinsics,
                     near_m: 0.002,
                     far_m: 1.0,
-                    vignette: if endoscope { 0.6 } else { 0.35 },
+                    vignette: if endoscope { 0.375 } else { 0.26 },
                 }
             })
             .collect();
