@@ -321,7 +321,11 @@ impl Scene {
                 convert::len(0.5 * pad.size_m[1]),
                 convert::len(0.5 * pad.size_m[2]),
             )
-            .translation(convert::vec3(pad.center_m[0], pad.center_m[1], 0.5 * pad.size_m[2]))
+            .translation(convert::vec3(
+                pad.center_m[0],
+                pad.center_m[1],
+                0.5 * pad.size_m[2],
+            ))
             .friction(pad.friction as f32)
             .collision_groups(statics),
             None,
@@ -354,11 +358,15 @@ impl Scene {
         let jaws = Jaw::BOTH.map(|jaw| {
             let body = world.insert_body(kinematic());
             world.insert_collider(
-                ColliderBuilder::cuboid(convert::len(half.x), convert::len(half.y), convert::len(half.z))
-                    .position(to_rapier(&geometry.jaw_from_box(jaw)))
-                    .friction(ins.jaw_friction as f32)
-                    .density(0.0)
-                    .collision_groups(group),
+                ColliderBuilder::cuboid(
+                    convert::len(half.x),
+                    convert::len(half.y),
+                    convert::len(half.z),
+                )
+                .position(to_rapier(&geometry.jaw_from_box(jaw)))
+                .friction(ins.jaw_friction as f32)
+                .density(0.0)
+                .collision_groups(group),
                 Some(body),
             );
             body
@@ -548,10 +556,10 @@ impl Scene {
     fn update_arm(&mut self, arm: ArmId, tool: &ToolState, dt_s: f64) {
         let margin = self.spec.grasp.release_margin_rad;
         let previous = self.arms.get(arm).state;
-        if let Some(g) = &self.arms.get(arm).grasp {
-            if tool.jaw_rad > g.blocked_rad + margin {
-                self.release(arm, GraspChange::Released);
-            }
+        if let Some(g) = &self.arms.get(arm).grasp
+            && tool.jaw_rad > g.blocked_rad + margin
+        {
+            self.release(arm, GraspChange::Released);
         }
         let effective = match &self.arms.get(arm).grasp {
             Some(g) => tool.jaw_rad.max(g.blocked_rad),
@@ -600,7 +608,10 @@ impl Scene {
         // The wrist's length changes with the wrist angles.
         let radius = convert::len(self.spec.instrument.wrist_radius_m);
         if let Some(c) = self.world.colliders.get_mut(a.wrist_collider) {
-            c.set_shape(SharedShape::capsule_z(convert::len(wrist_half.max(1e-5)), radius));
+            c.set_shape(SharedShape::capsule_z(
+                convert::len(wrist_half.max(1e-5)),
+                radius,
+            ));
         }
         let _ = a.shaft_collider;
     }
@@ -863,6 +874,19 @@ impl Scene {
             )
             .with_friction(pad_friction),
         );
+        if let Some(t) = &self.thread
+            && t.spec.anchor_height_m > 0.0
+        {
+            // The mound the thread comes out of, its top just below the anchor.
+            let top = t.anchor - Vector3::z() * (t.spec.anchor_radius_m + t.spec.radius_m);
+            let bottom = Point3::new(t.anchor.x, t.anchor.y, self.spec.pad.top_m());
+            if top.z > bottom.z {
+                out.push(
+                    Collider::capsule(bottom, top, t.spec.anchor_radius_m)
+                        .with_friction(pad_friction),
+                );
+            }
+        }
         let ins = &self.spec.instrument;
         let friction = ins.deformable_friction;
         let half = self.geometry.jaw_half_extents_m();
@@ -914,11 +938,11 @@ impl Scene {
         let mut targets: Vec<(ArmId, AttachmentId, Point3<f64>)> = Vec::new();
         for arm in ArmId::ALL {
             let a = self.arms.get(arm);
-            if let (Some(g), Some(pose)) = (&a.grasp, &a.pose) {
-                if let Hold::Particles(list) = &g.hold {
-                    for (id, _, local) in list {
-                        targets.push((arm, *id, pose.workspace_from_tool * local));
-                    }
+            if let (Some(g), Some(pose)) = (&a.grasp, &a.pose)
+                && let Hold::Particles(list) = &g.hold
+            {
+                for (id, _, local) in list {
+                    targets.push((arm, *id, pose.workspace_from_tool * local));
                 }
             }
         }
@@ -1145,12 +1169,18 @@ impl Scene {
                 workspace_from_visual: Pose::identity(),
                 material: MaterialKind::Thread,
             });
+            let pad_top = self.spec.pad.top_m();
+            let height = (t.anchor.z - pad_top).max(t.rope.radius_m());
             out.push(Visual {
                 shape: VisualShape::Cylinder {
-                    half_height_m: 0.5 * t.rope.radius_m() * 3.0,
-                    radius_m: t.rope.radius_m() * 2.0,
+                    half_height_m: 0.5 * height,
+                    radius_m: t.spec.anchor_radius_m.max(2.0 * t.rope.radius_m()),
                 },
-                workspace_from_visual: Pose::translation(t.anchor.x, t.anchor.y, t.anchor.z),
+                workspace_from_visual: Pose::translation(
+                    t.anchor.x,
+                    t.anchor.y,
+                    pad_top + 0.5 * height,
+                ),
                 material: MaterialKind::Anchor,
             });
         }

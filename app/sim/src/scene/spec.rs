@@ -267,6 +267,11 @@ pub struct ThreadSpec {
     pub friction: f64,
     /// Segment length as a multiple of the radius, in [1, 2].
     pub segment_per_radius: f64,
+    /// Height above the pad where the thread leaves it (the top of a small tissue mound the
+    /// stitch comes out of), m.
+    pub anchor_height_m: f64,
+    /// Radius of that mound, m.
+    pub anchor_radius_m: f64,
 }
 
 impl Default for ThreadSpec {
@@ -282,6 +287,8 @@ impl Default for ThreadSpec {
             self_friction: 0.2,
             friction: 0.5,
             segment_per_radius: 1.8,
+            anchor_height_m: 0.006,
+            anchor_radius_m: 0.002,
         }
     }
 }
@@ -453,6 +460,8 @@ impl Checker {
         self.range("thread.self_friction", t.self_friction, 0.0, 5.0)?;
         self.range("thread.friction", t.friction, 0.0, 5.0)?;
         self.range("thread.segment_per_radius", t.segment_per_radius, 1.0, 2.0)?;
+        self.range("thread.anchor_height_m", t.anchor_height_m, 0.0, 0.03)?;
+        self.range("thread.anchor_radius_m", t.anchor_radius_m, 5e-4, 0.01)?;
         let particles = t.length_m / (t.segment_per_radius * t.radius_m);
         if particles > 2000.0 {
             return Err(self.invalid(

@@ -17,21 +17,78 @@ pub fn min_jerk(t: f64) -> f64 {
     t * t * t * (10.0 - 15.0 * t + 6.0 * t * t)
 }
 
-/// One queued move.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// One queued move: straight to `to`, or through `via` (then `to`), with one minimum-jerk
+/// time scaling over the whole path's length.
+#[derive(Debug, Clone, PartialEq)]
 struct Move {
     to: Pose,
+    via: Vec<Pose>,
     jaw_to: f64,
     duration_s: f64,
+    /// Time the path by waypoint index (each waypoint an equal share) instead of length, so
+    /// two arms' paths sampled at the same parameters stay in step.
+    by_index: bool,
 }
 
 /// The move in progress.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 struct Active {
     from: Pose,
     jaw_from: f64,
     start_s: f64,
     m: Move,
+    /// Waypoints from `from` to `m.to` and their cumulative lengths.
+    points: Vec<Pose>,
+    lengths: Vec<f64>,
+}
+
+impl Active {
+    fn new(from: Pose, jaw_from: f64, start_s: f64, m: Move) -> Active {
+        let mut points = Vec::with_capacity(m.via.len() + 2);
+        points.push(from);
+        points.extend(m.via.iter().copied());
+        points.push(m.to);
+        let mut lengths = vec![0.0];
+        for (k, w) in points.windows(2).enumerate() {
+            if m.by_index {
+                lengths.push((k + 1) as f64);
+                continue;
+            }
+            // Rotation counts as length too (1 rad ~ 1 cm), so pure turns still progress.
+            let d = (w[1].translation.vector - w[0].translation.vector).norm()
+                + 0.01 * w[0].rotation.angle_to(&w[1].rotation);
+            let last = lengths.last().copied().unwrap_or(0.0);
+            lengths.push(last + d);
+        }
+        Active {
+            from,
+            jaw_from,
+            start_s,
+            m,
+            points,
+            lengths,
+        }
+    }
+
+    /// The pose a fraction `s` of the way along the path.
+    fn at(&self, s: f64) -> Pose {
+        let total = self.lengths.last().copied().unwrap_or(0.0);
+        if total <= 0.0 || self.points.len() < 2 {
+            return interpolate_pose(&self.from, &self.m.to, s);
+        }
+        let target = s.clamp(0.0, 1.0) * total;
+        let k = self
+            .lengths
+            .partition_point(|l| *l < target)
+            .clamp(1, self.points.len() - 1);
+        let (l0, l1) = (self.lengths[k - 1], self.lengths[k]);
+        let f = if l1 > l0 {
+            (target - l0) / (l1 - l0)
+        } else {
+            1.0
+        };
+        interpolate_pose(&self.points[k - 1], &self.points[k], f)
+    }
 }
 
 /// One arm's plan: where its TRUE tool should be, and the moves still to make.
@@ -73,11 +130,71 @@ impl ArmPlan {
     pub fn push(&mut self, to: Pose, jaw_rad: f64, duration_s: f64) {
         self.queue.push_back(Move {
             to,
+            via: Vec::new(),
             jaw_to: jaw_rad,
             duration_s: duration_s.max(1e-3),
+            by_index: false,
         });
         self.end_pose = to;
         self.end_jaw_rad = jaw_rad;
+    }
+
+    /// Queues a move through `path` (its last pose is the end), its duration following from
+    /// the path's length and `speeds`.
+    pub fn follow(&mut self, path: &[Pose], jaw_rad: f64, speeds: &Speeds) {
+        let Some((last, via)) = path.split_last() else {
+            return;
+        };
+        let mut length = 0.0;
+        let mut turn: f64 = 0.0;
+        let mut prev = self.end_pose;
+        for p in path {
+            length += (p.translation.vector - prev.translation.vector).norm();
+            turn += prev.rotation.angle_to(&p.rotation);
+            prev = *p;
+        }
+        let duration = (length / speeds.linear_m_s)
+            .max(turn / speeds.angular_rad_s)
+            .max((jaw_rad - self.end_jaw_rad).abs() / speeds.jaw_rad_s)
+            .max(speeds.min_duration_s);
+        self.queue.push_back(Move {
+            to: *last,
+            via: via.to_vec(),
+            jaw_to: jaw_rad,
+            duration_s: duration,
+            by_index: false,
+        });
+        self.end_pose = *last;
+        self.end_jaw_rad = jaw_rad;
+    }
+
+    /// Queues a move through `path` lasting `duration_s`, each waypoint taking an equal share
+    /// of the (minimum-jerk) progress: two arms given paths sampled at the same parameters
+    /// and the same duration move in step.
+    pub fn follow_in_step(&mut self, path: &[Pose], jaw_rad: f64, duration_s: f64) {
+        let Some((last, via)) = path.split_last() else {
+            return;
+        };
+        self.queue.push_back(Move {
+            to: *last,
+            via: via.to_vec(),
+            jaw_to: jaw_rad,
+            duration_s: duration_s.max(1e-3),
+            by_index: true,
+        });
+        self.end_pose = *last;
+        self.end_jaw_rad = jaw_rad;
+    }
+
+    /// The length of a path from where the plan ends, m.
+    pub fn path_length_m(&self, path: &[Pose]) -> f64 {
+        let mut length = 0.0;
+        let mut prev = self.end_pose;
+        for p in path {
+            length += (p.translation.vector - prev.translation.vector).norm();
+            prev = *p;
+        }
+        length
     }
 
     /// Queues a move whose duration follows from the distances and `speeds`.
@@ -112,19 +229,14 @@ impl ArmPlan {
                 let Some(m) = self.queue.pop_front() else {
                     break;
                 };
-                self.active = Some(Active {
-                    from: self.pose,
-                    jaw_from: self.jaw_rad,
-                    start_s: now_s,
-                    m,
-                });
+                self.active = Some(Active::new(self.pose, self.jaw_rad, now_s, m));
             }
-            let Some(a) = self.active else {
+            let Some(a) = &self.active else {
                 break;
             };
             let t = (now_s - a.start_s) / a.m.duration_s;
             let s = min_jerk(t);
-            self.pose = interpolate_pose(&a.from, &a.m.to, s);
+            self.pose = a.at(s);
             self.jaw_rad = a.jaw_from + (a.m.jaw_to - a.jaw_from) * s;
             if t >= 1.0 {
                 self.pose = a.m.to;

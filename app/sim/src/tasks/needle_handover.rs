@@ -365,7 +365,10 @@ impl Expert for NeedleHandoverExpert {
             }
             Phase::Release => {
                 let released = obs.scene.held_by(first) != Some(ObjectKind::Needle);
-                if plans.get(first).idle() && (released || !self.release) {
+                if plans.get(first).idle() && !self.release {
+                    // The near miss keeps both grips: nothing more to do.
+                    self.enter(Phase::Done, now);
+                } else if plans.get(first).idle() && released {
                     let p = plans.get(first).end_pose();
                     let z = p.rotation * Vector3::z();
                     let back = p.translation.vector - z * 0.012 + Vector3::z() * 0.008;

@@ -221,6 +221,9 @@ impl TaskSpec {
                 ));
             }
         }
+        if self.task == Task::TissueLift {
+            super::tissue_lift::check_fits(self).map_err(|e| c.invalid("start", e))?;
+        }
         let k = &self.success;
         c.range("success.lift_threshold_m", k.lift_threshold_m, 1e-3, 0.2)?;
         c.range("success.corner_reach_m", k.corner_reach_m, 1e-4, 0.05)?;

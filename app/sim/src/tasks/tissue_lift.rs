@@ -11,7 +11,65 @@ use srt_core::frames::{ArmId, ArmTarget, Bimanual, Pose};
 
 use super::motion::{ArmPlan, Speeds, downward, jitter, pinch_rotation, pose, uniform};
 use super::{Expert, ExpertObservation, SuccessReport, TaskSpec, plan_targets, plans_from};
-use crate::scene::{ObjectKind, Scene, SceneError};
+use crate::scene::{ObjectKind, PadSpec, Scene, SceneError, TissueSpec};
+
+/// Checks that every start the spec allows keeps the flap on the pad (the corners of the
+/// start box at both ends of the yaw range).
+pub(crate) fn check_fits(spec: &TaskSpec) -> Result<(), String> {
+    let Some(tissue) = &spec.tissue else {
+        return Ok(());
+    };
+    let s = &spec.start;
+    let pad = &spec.scene.pad;
+    for (dx, dy) in [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)] {
+        for yaw in [s.yaw_rad[0], s.yaw_rad[1]] {
+            let corner = Point3::new(
+                s.center_m[0] + dx * s.half_extents_m[0],
+                s.center_m[1] + dy * s.half_extents_m[1],
+                0.0,
+            );
+            if let Some(c) = off_pad(tissue, pad, &corner, yaw) {
+                return Err(format!(
+                    "a flap with its corner at ({:.3}, {:.3}) m and heading {yaw} rad reaches ({:.3}, {:.3}) m, off the pad",
+                    corner.x, corner.y, c.x, c.y
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The flap's centre for its grasp corner at `corner` and heading `yaw`.
+fn flap_centre(
+    tissue: &TissueSpec,
+    corner: &Point3<f64>,
+    yaw: f64,
+) -> (Point3<f64>, UnitQuaternion<f64>) {
+    let rotation = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
+    let half = Vector3::new(0.5 * tissue.size_m[0], 0.5 * tissue.size_m[1], 0.0);
+    (corner + rotation * half, rotation)
+}
+
+/// A corner of the flap that lies off the pad, if any.
+fn off_pad(
+    tissue: &TissueSpec,
+    pad: &PadSpec,
+    corner: &Point3<f64>,
+    yaw: f64,
+) -> Option<Point3<f64>> {
+    let (centre, rotation) = flap_centre(tissue, corner, yaw);
+    let half = Vector3::new(0.5 * tissue.size_m[0], 0.5 * tissue.size_m[1], 0.0);
+    [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
+        .into_iter()
+        .map(|(sx, sy)| centre + rotation * Vector3::new(sx * half.x, sy * half.y, 0.0))
+        .find(|c| {
+            (0..2).any(|axis| {
+                let lo = pad.center_m[axis] - 0.5 * pad.size_m[axis];
+                let hi = pad.center_m[axis] + 0.5 * pad.size_m[axis];
+                c[axis] < lo - 1e-9 || c[axis] > hi + 1e-9
+            })
+        })
+}
 
 /// Lays the flap on the pad with its free corner uniformly in the start box and its heading
 /// uniformly in the yaw range.
@@ -24,27 +82,25 @@ pub(crate) fn populate(
         return Err(SceneError::Build("tissue_lift needs a tissue".into()));
     };
     let s = &spec.start;
-    let x = uniform(rng, s.center_m[0] - s.half_extents_m[0], s.center_m[0] + s.half_extents_m[0]);
-    let y = uniform(rng, s.center_m[1] - s.half_extents_m[1], s.center_m[1] + s.half_extents_m[1]);
+    let x = uniform(
+        rng,
+        s.center_m[0] - s.half_extents_m[0],
+        s.center_m[0] + s.half_extents_m[0],
+    );
+    let y = uniform(
+        rng,
+        s.center_m[1] - s.half_extents_m[1],
+        s.center_m[1] + s.half_extents_m[1],
+    );
     let yaw = uniform(rng, s.yaw_rad[0], s.yaw_rad[1]);
-    let rotation = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
-    let half = Vector3::new(0.5 * tissue.size_m[0], 0.5 * tissue.size_m[1], 0.0);
     let corner = Point3::new(x, y, scene.pad_top_m() + 0.5 * tissue.thickness_m);
-    let centre = corner + rotation * half;
-    let pad = &spec.scene.pad;
-    for (sx, sy) in [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)] {
-        let c = centre + rotation * Vector3::new(sx * half.x, sy * half.y, 0.0);
-        for axis in 0..2 {
-            let lo = pad.center_m[axis] - 0.5 * pad.size_m[axis];
-            let hi = pad.center_m[axis] + 0.5 * pad.size_m[axis];
-            if c[axis] < lo || c[axis] > hi {
-                return Err(SceneError::Build(format!(
-                    "the tissue's corner at ({:.3}, {:.3}) m leaves the pad; shrink start.half_extents_m or the tissue",
-                    c.x, c.y
-                )));
-            }
-        }
+    if let Some(c) = off_pad(tissue, &spec.scene.pad, &corner, yaw) {
+        return Err(SceneError::Build(format!(
+            "the tissue's corner at ({:.3}, {:.3}) m leaves the pad; shrink start.half_extents_m or the tissue",
+            c.x, c.y
+        )));
     }
+    let (centre, rotation) = flap_centre(tissue, &corner, yaw);
     scene.add_tissue(tissue, &pose(&centre, rotation))
 }
 
@@ -69,7 +125,10 @@ pub(crate) fn success(spec: &TaskSpec, scene: &Scene) -> SuccessReport {
         "corner raised {:.1} mm (threshold {:.1}), held by {holder:?}{}",
         raised * 1e3,
         spec.success.lift_threshold_m * 1e3,
-        reach.map_or(String::new(), |d| format!(" {:.1} mm from the corner", d * 1e3))
+        reach.map_or(String::new(), |d| format!(
+            " {:.1} mm from the corner",
+            d * 1e3
+        ))
     );
     SuccessReport {
         success: held_at_corner && raised >= spec.success.lift_threshold_m,
@@ -168,7 +227,11 @@ impl TissueLiftExpert {
         let inward = Vector3::new(centre.x - g.x, centre.y - g.y, 0.0).normalize();
         let current = obs.workspace_from_tool(arm);
         let natural = current.rotation * Vector3::z();
-        let along = if inward.dot(&natural) >= 0.0 { inward } else { -inward };
+        let along = if inward.dot(&natural) >= 0.0 {
+            inward
+        } else {
+            -inward
+        };
         let approach = downward(&along, self.tilt_rad);
         let rotation = pinch_rotation(&inward, &approach, &current.rotation);
         let ins = &obs.scene.instrument().spec;
@@ -178,7 +241,8 @@ impl TissueLiftExpert {
         let depth = ins.jaw_length_m - above.max(0.0) / self.tilt_rad.cos();
         let target = g + inward * self.inset_m;
         let origin = target - approach * depth;
-        let hover = origin + Vector3::z() * self.hover_m
+        let hover = origin
+            + Vector3::z() * self.hover_m
             + jitter(&mut self.rng, self.spec.expert.waypoint_jitter_m);
         Some((pose(&origin, rotation), pose(&hover, rotation)))
     }
@@ -210,7 +274,9 @@ impl Expert for TissueLiftExpert {
             Phase::Reach => {
                 if plans.get(arm).idle() {
                     if let Some((grasp, _)) = self.pinch(obs, arm) {
-                        plans.get_mut(arm).move_to(grasp, e.open_jaw_rad, &sp.scaled(0.5));
+                        plans
+                            .get_mut(arm)
+                            .move_to(grasp, e.open_jaw_rad, &sp.scaled(0.5));
                         plans.get_mut(arm).wait(e.pause_s);
                     }
                     self.enter(Phase::Descend, now);
@@ -228,13 +294,17 @@ impl Expert for TissueLiftExpert {
                     let p = plans.get(arm).end_pose();
                     let away = {
                         let z = p.rotation * Vector3::z();
-                        -Vector3::new(z.x, z.y, 0.0).try_normalize(1e-9).unwrap_or_else(Vector3::zeros)
+                        -Vector3::new(z.x, z.y, 0.0)
+                            .try_normalize(1e-9)
+                            .unwrap_or_else(Vector3::zeros)
                     };
                     let up = p.translation.vector + Vector3::z() * self.lift_m + away * self.pull_m;
                     plans.get_mut(arm).wait(e.pause_s);
-                    plans
-                        .get_mut(arm)
-                        .move_to(pose(&Point3::from(up), p.rotation), e.grip_jaw_rad, &sp.scaled(0.7));
+                    plans.get_mut(arm).move_to(
+                        pose(&Point3::from(up), p.rotation),
+                        e.grip_jaw_rad,
+                        &sp.scaled(0.7),
+                    );
                     plans.get_mut(arm).wait(e.pause_s + 0.3);
                     self.enter(Phase::Lift, now);
                 } else if plans.get(arm).idle() && elapsed > e.grasp_timeout_s {
@@ -247,7 +317,14 @@ impl Expert for TissueLiftExpert {
                     plans.get_mut(arm).move_to(p, e.open_jaw_rad, &sp);
                     plans.get_mut(arm).move_to(back, e.open_jaw_rad, &sp);
                     self.inset_m = uniform(&mut self.rng, 0.0, 0.001);
-                    self.enter(if self.attempts > 3 { Phase::Done } else { Phase::Reach }, now);
+                    self.enter(
+                        if self.attempts > 3 {
+                            Phase::Done
+                        } else {
+                            Phase::Reach
+                        },
+                        now,
+                    );
                 }
             }
             Phase::Lift => {
