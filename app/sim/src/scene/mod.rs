@@ -859,7 +859,20 @@ impl Scene {
     }
 
     /// The kinematic colliders the deformables meet, moving over the last `elapsed_s`.
-    fn deformable_colliders(&self, elapsed_s: f64, pad_friction: f64) -> Vec<Collider> {
+    ///
+    /// Instrument parts farther than a few millimetres from `bounds` (the deformable's box)
+    /// are left out: they cannot touch it within the step, and each costs a test per particle
+    /// per substep.
+    fn deformable_colliders(
+        &self,
+        elapsed_s: f64,
+        pad_friction: f64,
+        bounds: &(Point3<f64>, Point3<f64>),
+    ) -> Vec<Collider> {
+        let margin = 0.003;
+        let near = |lo: Vector3<f64>, hi: Vector3<f64>| {
+            (0..3).all(|k| lo[k] - margin <= bounds.1[k] && hi[k] + margin >= bounds.0[k])
+        };
         let mut out =
             vec![Collider::plane(Vector3::z(), 0.0).with_friction(self.spec.table.friction)];
         let pad = &self.spec.pad;
@@ -902,6 +915,11 @@ impl Scene {
                 (v, w)
             };
             for j in 0..2 {
+                let c = now.workspace_from_jaw_box[j].translation.vector;
+                let reach = Vector3::repeat(half.norm());
+                if !near(c - reach, c + reach) {
+                    continue;
+                }
                 let (v, w) = motion(
                     &before.workspace_from_jaw_box[j],
                     &now.workspace_from_jaw_box[j],
@@ -917,6 +935,13 @@ impl Scene {
                 (now.wrist, before.wrist, ins.wrist_radius_m),
                 (now.shaft, before.shaft, ins.shaft_radius_m),
             ] {
+                let r = Vector3::repeat(radius);
+                if !near(
+                    seg_now.0.coords.inf(&seg_now.1.coords) - r,
+                    seg_now.0.coords.sup(&seg_now.1.coords) + r,
+                ) {
+                    continue;
+                }
                 let (p_now, _) = InstrumentPose::segment_pose(&seg_now.0, &seg_now.1);
                 let (p_before, _) = InstrumentPose::segment_pose(&seg_before.0, &seg_before.1);
                 let (v, w) = motion(&p_before, &p_now);
@@ -948,7 +973,11 @@ impl Scene {
         }
         if self.tissue.is_some() {
             let friction = self.tissue.as_ref().map_or(0.5, |t| t.spec.friction);
-            let colliders = self.deformable_colliders(elapsed_s, friction);
+            let bounds = self.tissue.as_ref().map_or_else(
+                || (Point3::origin(), Point3::origin()),
+                |t| bounds_of(t.pad.positions(), 0.5 * t.spec.thickness_m),
+            );
+            let colliders = self.deformable_colliders(elapsed_s, friction, &bounds);
             if let Some(t) = self.tissue.as_mut() {
                 for (_, id, target) in &targets {
                     let _ = t.pad.move_attachment(*id, *target);
@@ -960,7 +989,11 @@ impl Scene {
         }
         if self.thread.is_some() {
             let friction = self.thread.as_ref().map_or(0.5, |t| t.spec.friction);
-            let colliders = self.deformable_colliders(elapsed_s, friction);
+            let bounds = self.thread.as_ref().map_or_else(
+                || (Point3::origin(), Point3::origin()),
+                |t| bounds_of(t.rope.positions(), t.rope.radius_m()),
+            );
+            let colliders = self.deformable_colliders(elapsed_s, friction, &bounds);
             if let Some(t) = self.thread.as_mut() {
                 for (_, id, target) in &targets {
                     let _ = t.rope.move_attachment(*id, *target);
@@ -1220,6 +1253,18 @@ impl Scene {
         }
         out
     }
+}
+
+/// The box around `points` grown by `radius_m`.
+fn bounds_of(points: &[Point3<f64>], radius_m: f64) -> (Point3<f64>, Point3<f64>) {
+    let mut lo = Vector3::repeat(f64::INFINITY);
+    let mut hi = Vector3::repeat(f64::NEG_INFINITY);
+    for p in points {
+        lo = lo.inf(&p.coords);
+        hi = hi.sup(&p.coords);
+    }
+    let r = Vector3::repeat(radius_m);
+    (Point3::from(lo - r), Point3::from(hi + r))
 }
 
 /// The sheet's top surface: each particle moved half a thickness along the local normal.

@@ -8,6 +8,12 @@
 //!
 //! Success: the thread's knot determinant (closing its ends at infinity) is at least the
 //! threshold, 3 for a trefoil (an overhand knot).
+//!
+//! Status: the expert does not tie the knot yet (0 of 10 seeds). The simulated thread stretches
+//! a few per cent under the wrapper's pull (the XPBD chain does not converge to inextensible),
+//! so the wrapped thread sags onto the pad and slides under the peg's tips instead of winding
+//! round its jaws. The scene, the sequence and the detector are in place; the detector is
+//! tested on constructed shapes.
 
 use std::f64::consts::{PI, TAU};
 
