@@ -92,6 +92,8 @@ pub struct SimPsm {
     pub setpoint: Option<srt_core::frames::Pose>,
     /// Reported-joint home configuration.
     pub home_q: [f64; 7],
+    /// While the jaws close on an object: the angle they cannot close past, rad.
+    pub jaw_block_rad: Option<f64>,
     /// Errors since the last poll.
     pub errors: Vec<String>,
     /// Warnings since the last poll.
@@ -115,6 +117,7 @@ impl SimPsm {
             homed: false,
             setpoint: None,
             home_q,
+            jaw_block_rad: None,
             errors: Vec::new(),
             warnings: Vec::new(),
         }
@@ -215,6 +218,13 @@ impl SimPsm {
         for joint in &mut self.joints {
             joint.step(dt_s);
         }
+        if let Some(block) = self.jaw_block_rad {
+            // The object in the jaws stalls the jaw motor: neither the jaws nor the encoder
+            // close past the contact angle (what the real arm's measured jaw shows).
+            let jaw = &mut self.joints[6];
+            jaw.output = jaw.output.max(block);
+            jaw.motor = jaw.motor.max(block);
+        }
         if let ArmMode::Homing { remaining_s } = self.mode {
             let arrived = self.joints.iter().all(|j| (j.goal - j.motor).abs() < 1e-9);
             let remaining_s = remaining_s - dt_s;
@@ -252,6 +262,30 @@ mod tests {
             j.step(0.001);
         }
         assert!((j.output - 0.06).abs() < 1e-12, "{}", j.output);
+    }
+
+    #[test]
+    fn a_blocked_jaw_stalls_at_the_contact_angle_and_opens_freely() {
+        let mut arm = SimPsm::new(
+            [0.0, 0.0, 0.1, 0.0, 0.0, 0.0, 0.8],
+            [0.0; 7],
+            [0.0; 7],
+            [0.0; 7],
+        );
+        arm.enable();
+        arm.homed = true;
+        arm.jaw_block_rad = Some(0.3);
+        arm.set_goal_reported(&[0.0, 0.0, 0.1, 0.0, 0.0, 0.0, -0.5]);
+        for _ in 0..1000 {
+            arm.step(0.001);
+        }
+        assert!((arm.true_q()[6] - 0.3).abs() < 1e-12);
+        assert!((arm.measured_q()[6] - 0.3).abs() < 1e-12);
+        arm.set_goal_reported(&[0.0, 0.0, 0.1, 0.0, 0.0, 0.0, 1.0]);
+        for _ in 0..1000 {
+            arm.step(0.001);
+        }
+        assert!((arm.true_q()[6] - 1.0).abs() < 1e-12);
     }
 
     #[test]

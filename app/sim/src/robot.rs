@@ -375,6 +375,12 @@ impl SimRobot {
         }
     }
 
+    /// Tells the arm that its jaws are closed on an object and cannot close past
+    /// `block_rad` (TRUE jaw angle), or that nothing is in the way (`None`).
+    pub fn set_jaw_block(&mut self, arm: ArmId, block_rad: Option<f64>) {
+        self.psms.get_mut(arm).jaw_block_rad = block_rad;
+    }
+
     /// Raises a fault on an arm (as a motor or encoder fault would).
     pub fn inject_fault(&mut self, arm: ArmId, reason: &str) {
         self.psms

@@ -97,6 +97,11 @@ impl Simulator {
         self.robot.step();
         let tools = self.tool_states();
         self.scene.step(self.robot.config().step_s, &tools);
+        // A held object stops the jaw; the robot's measured jaw angle shows it.
+        for arm in ArmId::ALL {
+            let block = self.scene.jaw_blocked_rad(arm);
+            self.robot.set_jaw_block(arm, block);
+        }
         self.steps += 1;
     }
 
