@@ -59,6 +59,11 @@ pub struct RopeParams {
     pub segment_per_radius: f64,
     /// Compliance of grasp attachments, m/N (small: a stiff spring, not a teleport).
     pub attachment_compliance: f64,
+    /// Inextensibility aids for long chains under tension (a few per cent of stretch
+    /// otherwise): after the attachments, a second stretch sweep from the far end back, and
+    /// long-range tethers that keep every particle no farther from each anchored particle
+    /// than its rest arc length. Off by default.
+    pub tethers: bool,
 }
 
 impl Default for RopeParams {
@@ -73,6 +78,7 @@ impl Default for RopeParams {
             mass_per_m: 1e-3,
             segment_per_radius: 1.8,
             attachment_compliance: 1e-6,
+            tethers: false,
         }
     }
 }
@@ -249,6 +255,12 @@ impl Rope {
                 }
             }
             self.p.solve_attachments(attach_at, k, n);
+            if self.params.tethers {
+                for i in (0..count - 1).rev() {
+                    self.p.distance(i, i + 1, self.segment_m, stretch_at);
+                }
+                self.solve_tethers();
+            }
             if self.params.self_collision {
                 self.self_collide();
             }
@@ -259,6 +271,30 @@ impl Rope {
         self.p.end_step();
         self.prepared = colliders;
         Ok(())
+    }
+
+    /// Long-range tethers: each free particle is pulled back onto the sphere of its rest arc
+    /// length about every anchored particle it lies beyond.
+    fn solve_tethers(&mut self) {
+        let seg = self.segment_m;
+        let p = &mut self.p;
+        for a in 0..p.x.len() {
+            if p.anchors[a].is_none() {
+                continue;
+            }
+            let centre = p.x[a];
+            for i in 0..p.x.len() {
+                if p.w[i] <= 0.0 {
+                    continue;
+                }
+                let arc = seg * a.abs_diff(i) as f64;
+                let d = p.x[i] - centre;
+                let dist = d.norm();
+                if dist > arc && dist > 0.0 {
+                    p.x[i] = centre + d * (arc / dist);
+                }
+            }
+        }
     }
 
     /// Slack of the broad phase, m: pairs are found with boxes inflated by `r + slack/2`, and

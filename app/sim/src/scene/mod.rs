@@ -482,6 +482,7 @@ impl Scene {
             mass_per_m: spec.mass_per_m,
             segment_per_radius: spec.segment_per_radius,
             attachment_compliance: 1e-6,
+            tethers: true,
         };
         let build = |e: srt_xpbd::XpbdError| SceneError::Build(format!("thread: {e}"));
         let mut rope = Rope::new(points, spec.radius_m, params).map_err(build)?;
