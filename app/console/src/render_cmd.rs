@@ -18,7 +18,7 @@ pub struct RenderArgs {
     /// Directory for the PNG files (`<task>_<camera>.png`).
     #[arg(long, default_value = "screenshots/sim")]
     out: PathBuf,
-    /// Which task: tissue_lift, needle_handover, knot_tying, or all.
+    /// Which task: `tissue_lift`, `needle_handover`, `knot_tying`, or `all`.
     #[arg(long, default_value = "all")]
     task: String,
     /// Seed of the randomized start state.
