@@ -1,19 +1,22 @@
 //! Knot tying: a thread comes out of a small mound on the pad (as where a stitch leaves the
-//! tissue) and lies on the pad in a U. One arm (the wrapper) picks up its free end; the other
-//! (the peg) holds its closed jaws down beside the thread. The wrapper winds the thread once
-//! round the peg's jaws (a loop), then lays the end down past the peg so the thread runs under
-//! the peg's tips, below the loop. The peg opens, reaches down, grips the thread there (through
-//! the loop); the wrapper lets go; the peg rises out of the loop, carrying the thread through
-//! it, and pulls the overhand knot tight against the anchor.
+//! tissue) and lies on the pad in a U. One arm (the peg) picks up the free end and holds it
+//! up, jaws down, beside the thread's first leg. The other (the wrapper) grips the thread part
+//! way along and winds it round the peg's jaws on a spiral that keeps the thread from the
+//! anchor just straight (a loop that climbs toward the wrapper's grip); it then pulls the loop
+//! down off the peg's tips, over the end the peg holds, and the peg rises and pulls the end
+//! away: an overhand knot. (Passing the end up through a loop that climbs from the standing
+//! part toward the grip gives a trefoil; checked on constructed polylines while designing.)
 //!
 //! Success: the thread's knot determinant (closing its ends at infinity) is at least the
 //! threshold, 3 for a trefoil (an overhand knot).
 //!
-//! Status: the expert does not tie the knot yet (0 of 10 seeds). The simulated thread stretches
-//! a few per cent under the wrapper's pull (the XPBD chain does not converge to inextensible),
-//! so the wrapped thread sags onto the pad and slides under the peg's tips instead of winding
-//! round its jaws. The scene, the sequence and the detector are in place; the detector is
-//! tested on constructed shapes.
+//! Status: the expert does not tie the knot yet (0 of 6 seeds). The thread no longer stretches
+//! (the rope's tethers), no arm reaches a joint limit, but a virtual pull-through (the end
+//! drawn up the peg's axis) never gives a knot during the wrap: the thread from the peg's grip
+//! to the wrapper's coils round the peg's jaws as the wrapper circles them and cancels the
+//! loop of the standing part, and the standing part sags below the tips on some seeds.
+//! Untried fixes: roll the peg with the wrapper's circle (so the end's thread does not coil),
+//! or keep the wrapper's grip below the tips so that thread hangs clear of the jaws.
 
 use std::f64::consts::{PI, TAU};
 
@@ -121,15 +124,14 @@ enum Phase {
     ReachEnd,
     DescendEnd,
     GripEnd,
+    Post,
+    ReachMiddle,
+    DescendMiddle,
+    GripMiddle,
     Lift,
     Wrap,
-    Sweep,
-    PegOpen,
-    PegDescend,
-    PegGrip,
-    Release,
-    Rise,
-    Tighten,
+    Strip,
+    Pull,
     Done,
 }
 
@@ -137,18 +139,17 @@ impl Phase {
     const fn name(self) -> &'static str {
         match self {
             Phase::Start => "start",
-            Phase::ReachEnd => "wrapper reaches the end",
-            Phase::DescendEnd => "wrapper descends",
-            Phase::GripEnd => "wrapper grips the end",
-            Phase::Lift => "wrapper lifts, peg takes its post",
+            Phase::ReachEnd => "peg reaches the end",
+            Phase::DescendEnd => "peg descends",
+            Phase::GripEnd => "peg grips the end",
+            Phase::Post => "peg lifts the end to its post",
+            Phase::ReachMiddle => "wrapper reaches the thread",
+            Phase::DescendMiddle => "wrapper descends",
+            Phase::GripMiddle => "wrapper grips the thread",
+            Phase::Lift => "wrapper lifts the thread",
             Phase::Wrap => "wrap round the peg",
-            Phase::Sweep => "lay the end past the peg",
-            Phase::PegOpen => "peg opens",
-            Phase::PegDescend => "peg reaches under the loop",
-            Phase::PegGrip => "peg grips through the loop",
-            Phase::Release => "wrapper lets go",
-            Phase::Rise => "peg rises out of the loop",
-            Phase::Tighten => "pull tight",
+            Phase::Strip => "strip the loop off over the end",
+            Phase::Pull => "pull tight",
             Phase::Done => "done",
         }
     }
@@ -157,33 +158,41 @@ impl Phase {
 /// Per-demonstration choices.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Choices {
-    /// The peg's post: distance from the anchor, m.
+    /// The peg's post: distance from the anchor along the thread's heading, m.
     post_distance_m: f64,
-    /// Its offset beside the taut thread, m.
+    /// Its offset across the heading, toward the end's side, m.
     post_offset_m: f64,
-    /// Height of the peg's jaw tips above the pad, m.
+    /// Height of the peg's jaw tips above the pad at the post, m.
     post_tip_height_m: f64,
-    /// Turns of the wrap.
-    turns: f64,
-    /// Radius the wrap ends at, m.
-    end_radius_m: f64,
-    /// Slack kept in the wrapped thread, m.
+    /// Slack kept in the thread from the anchor to the wrapper's grip, m.
     slack_m: f64,
+    /// Radius the wrapper's spiral round the peg's axis ends at, m.
+    end_radius_m: f64,
     /// Height of the loop above the peg's tips, m.
     loop_above_tips_m: f64,
-    /// Radius of the sweep past the peg, m.
-    sweep_radius_m: f64,
-    /// Angle of the sweep, rad.
-    sweep_rad: f64,
+    /// Turns of the wrap.
+    turns: f64,
+    /// How far out the wrapper pulls to strip the loop, m (radius from the post).
+    strip_radius_m: f64,
+    /// How far below the tips it pulls, m.
+    strip_below_tips_m: f64,
     /// Pickup approach tilt, rad.
     tilt_rad: f64,
     /// Pickup grasp distance from the jaw tips, m.
     tip_inset_m: f64,
-    /// How far the peg rises out of the loop, m.
-    rise_m: f64,
-    /// How far the peg pulls to tighten, m.
+    /// How far the peg pulls the knot tight, m.
     pull_m: f64,
 }
+
+/// Radius of the closed jaws as the thread wraps them, m (half-diagonal plus the thread).
+const JAW_WRAP_RADIUS_M: f64 = 0.0023;
+
+/// Angle the wrapper's spiral starts at (from the heading, against the wrap's sense), rad:
+/// the thread from the anchor then passes beside the peg's jaws, not over them.
+const SPIRAL_START_RAD: f64 = -0.6;
+
+/// Largest radius of the wrapper's spiral, m.
+const MAX_RADIUS_M: f64 = 0.014;
 
 /// The scripted expert of the knot.
 #[derive(Debug, Clone)]
@@ -195,24 +204,22 @@ pub struct KnotTyingExpert {
     plans: Option<Bimanual<ArmPlan>>,
     phase: Phase,
     phase_start_s: f64,
-    wrapper: Option<ArmId>,
-    /// Particle the wrapper grips.
+    peg: Option<ArmId>,
+    /// Particle the peg grips (near the free end).
     end: usize,
-    /// The thread's length from the anchor to the wrapper's grip, m.
-    wrapped_length_m: f64,
-    /// Direction the thread is pulled out along from the anchor.
+    /// Particle the wrapper grips.
+    middle: usize,
+    /// The thread's heading from the anchor.
     pull_dir: Vector3<f64>,
     /// +1: the wrap turns counter-clockwise seen from above.
     sense: f64,
+    /// The post (on the pad, below the peg's tips).
     post: Point3<f64>,
     attempts: u32,
-    /// Whether the wrap is skipped (a near miss: the end is laid past the peg with no loop).
+    /// Whether the wrap is skipped (a near miss: the loop is never made).
     skip_wrap: bool,
     done: bool,
 }
-
-/// Radius of the closed jaws as the thread wraps them, m (half-diagonal plus the thread).
-const JAW_WRAP_RADIUS_M: f64 = 0.0023;
 
 impl KnotTyingExpert {
     /// The expert for `spec`, its demonstration varied by `seed`.
@@ -220,18 +227,17 @@ impl KnotTyingExpert {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x4e07_0000_0000_0004);
         let speeds = Speeds::draw(&spec.expert, &mut rng);
         let choices = Choices {
-            post_distance_m: uniform(&mut rng, 0.024, 0.028),
-            post_offset_m: uniform(&mut rng, 0.0025, 0.0035),
-            post_tip_height_m: uniform(&mut rng, 0.0028, 0.0035),
-            turns: uniform(&mut rng, 1.05, 1.2),
-            end_radius_m: uniform(&mut rng, 0.009, 0.011),
-            slack_m: uniform(&mut rng, 0.0, 0.001),
-            loop_above_tips_m: uniform(&mut rng, 0.004, 0.0055),
-            sweep_radius_m: uniform(&mut rng, 0.011, 0.013),
-            sweep_rad: uniform(&mut rng, 2.6, 3.0),
+            post_distance_m: uniform(&mut rng, 0.013, 0.017),
+            post_offset_m: uniform(&mut rng, 0.004, 0.006),
+            post_tip_height_m: uniform(&mut rng, 0.0045, 0.0055),
+            slack_m: uniform(&mut rng, -0.0005, 0.0),
+            end_radius_m: uniform(&mut rng, 0.008, 0.009),
+            loop_above_tips_m: uniform(&mut rng, 0.004, 0.006),
+            turns: uniform(&mut rng, 1.05, 1.15),
+            strip_radius_m: uniform(&mut rng, 0.016, 0.019),
+            strip_below_tips_m: uniform(&mut rng, 0.002, 0.003),
             tilt_rad: uniform(&mut rng, 0.05, 0.2),
             tip_inset_m: uniform(&mut rng, 0.0006, 0.0009),
-            rise_m: uniform(&mut rng, 0.022, 0.028),
             pull_m: uniform(&mut rng, 0.012, 0.016),
         };
         KnotTyingExpert {
@@ -242,9 +248,9 @@ impl KnotTyingExpert {
             plans: None,
             phase: Phase::Start,
             phase_start_s: 0.0,
-            wrapper: None,
+            peg: None,
             end: 0,
-            wrapped_length_m: 0.0,
+            middle: 0,
             pull_dir: Vector3::x(),
             sense: 1.0,
             post: Point3::origin(),
@@ -267,7 +273,7 @@ impl KnotTyingExpert {
     }
 
     /// A pinch of the thread at particle `i` approached along `approach`: grasp pose and the
-    /// pose `back_m` before it along the approach (or above it).
+    /// pose above it.
     fn pinch(
         &mut self,
         obs: &ExpertObservation<'_>,
@@ -293,22 +299,19 @@ impl KnotTyingExpert {
         Some((pose(&origin, rotation), pose(&hover, rotation)))
     }
 
-    /// Plans the wrap: the gripped particle, the pull direction, the post and the sense.
-    fn plan_wrap(&mut self, obs: &ExpertObservation<'_>) -> Option<()> {
+    /// Plans the tie: the particles gripped, the heading, the post and the sense.
+    fn plan(&mut self, obs: &ExpertObservation<'_>) -> Option<()> {
         let rope = obs.scene.thread()?;
         let anchor = obs.scene.thread_anchor()?;
         let c = self.choices;
         let count = rope.particle_count();
         let p = rope.positions();
-        self.end = count.saturating_sub(5);
-        self.wrapped_length_m = self.end as f64 * rope.segment_length_m();
-        // Pulled out along the thread's first leg.
         let seg = rope.segment_length_m();
+        self.end = count.saturating_sub(3);
         let ahead = p[((c.post_distance_m / seg).round() as usize).min(count - 1)];
         self.pull_dir = Vector3::new(ahead.x - anchor.x, ahead.y - anchor.y, 0.0)
             .try_normalize(1e-9)
             .unwrap_or_else(Vector3::x);
-        // The peg stands on the side the thread bends to (where the end lies).
         let end = p[count - 1];
         let side = self
             .pull_dir
@@ -318,23 +321,10 @@ impl KnotTyingExpert {
         let n = Vector3::z().cross(&self.pull_dir) * self.sense;
         let post = anchor + self.pull_dir * c.post_distance_m + n * c.post_offset_m;
         self.post = Point3::new(post.x, post.y, obs.scene.pad_top_m());
+        let g = self.geometry(obs)?;
+        let length = g.unwrapped(TAU * c.turns, c.end_radius_m).0 + c.slack_m;
+        self.middle = ((length / seg).round() as usize).clamp(2, count.saturating_sub(8));
         Some(())
-    }
-
-    /// The peg at its post: jaws closed and down, hinge axis across the pull direction, tips
-    /// at the post height.
-    fn post_pose(&self, obs: &ExpertObservation<'_>, peg: ArmId) -> Pose {
-        let current = obs.workspace_from_tool(peg);
-        let ins = &obs.scene.instrument().spec;
-        let natural = current.rotation * Vector3::z();
-        let z = downward(&natural, 0.08);
-        let rotation = pinch_rotation(&self.pull_dir, &z, &current.rotation);
-        let tips = Point3::new(
-            self.post.x,
-            self.post.y,
-            obs.scene.pad_top_m() + self.choices.post_tip_height_m,
-        );
-        pose(&(tips - z * ins.jaw_length_m), rotation)
     }
 
     /// The wrap's geometry.
@@ -353,77 +343,82 @@ impl KnotTyingExpert {
             alpha_in: a2.y.atan2(a2.x) + (r / d).clamp(-1.0, 1.0).acos(),
             ring_height_m: self.choices.post_tip_height_m + self.choices.loop_above_tips_m
                 - (anchor.z - obs.scene.pad_top_m()),
-            e1,
-            e2,
         })
     }
 
-    /// The wrapper's tool path round the peg: a spiral that keeps the thread from the anchor
-    /// just straight as the loop takes it up, then down to the pad and round past the peg so
-    /// the thread from the loop runs under the peg's tips.
-    fn wrap_path(
+    /// The wrapper's path: a spiral round the peg that keeps the thread from the anchor just
+    /// straight as the loop takes it up (angle from the heading, radius, height above the
+    /// peg's tips).
+    fn spiral(&self, obs: &ExpertObservation<'_>, from_rad: f64) -> Option<Vec<(f64, f64, f64)>> {
+        let anchor = obs.scene.thread_anchor()?;
+        let rope = obs.scene.thread()?;
+        let g = self.geometry(obs)?;
+        let c = self.choices;
+        let length = self.middle as f64 * rope.segment_length_m() - c.slack_m;
+        let tips_z = obs.scene.pad_top_m() + c.post_tip_height_m;
+        let theta1 = TAU * c.turns;
+        let n = (72.0 * c.turns).ceil() as usize;
+        let mut out = Vec::with_capacity(n + 1);
+        for k in 0..=n {
+            let theta = from_rad + (theta1 - from_rad) * k as f64 / n as f64;
+            let rho = g
+                .radius_for(theta, length)
+                .clamp(c.end_radius_m, MAX_RADIUS_M);
+            let (_, h) = g.unwrapped(theta, rho);
+            out.push((
+                theta,
+                rho,
+                (anchor.z + h - tips_z).min(c.loop_above_tips_m + 0.004),
+            ));
+        }
+        Some(out)
+    }
+
+    /// The peg at its post: jaws down, tips at the post height.
+    fn post_pose(&self, obs: &ExpertObservation<'_>, peg: ArmId) -> Pose {
+        let current = obs.workspace_from_tool(peg);
+        let ins = &obs.scene.instrument().spec;
+        let natural = current.rotation * Vector3::z();
+        let z = downward(&natural, 0.05);
+        let rotation = pinch_rotation(&self.pull_dir, &z, &current.rotation);
+        let tips = Point3::new(
+            self.post.x,
+            self.post.y,
+            obs.scene.pad_top_m() + self.choices.post_tip_height_m,
+        );
+        pose(
+            &(tips - z * (ins.jaw_length_m - self.choices.tip_inset_m)),
+            rotation,
+        )
+    }
+
+    /// The wrapper's tool pose with its grip at angle `theta` (from the heading, in the
+    /// wrap's sense), radius `rho` from the post's axis, `height` above the peg's tips.
+    fn around(
         &self,
         obs: &ExpertObservation<'_>,
         wrapper: ArmId,
-    ) -> Option<(Vec<Pose>, Vec<Pose>)> {
-        let anchor = obs.scene.thread_anchor()?;
-        let g = self.geometry(obs)?;
-        let c = self.choices;
-        let length = self.wrapped_length_m - c.slack_m;
-        let rotation = obs.workspace_from_tool(wrapper).rotation;
+        theta: f64,
+        rho: f64,
+        height: f64,
+    ) -> Pose {
+        let rotation = self
+            .plans
+            .as_ref()
+            .map_or(obs.workspace_from_tool(wrapper).rotation, |p| {
+                p.get(wrapper).end_pose().rotation
+            });
         let ins = &obs.scene.instrument().spec;
         let z = rotation * Vector3::z();
-        let depth = ins.jaw_length_m - c.tip_inset_m;
-        let at = |theta: f64, rho: f64, height: f64| {
-            let p = self.post + (g.e1 * theta.cos() + g.e2 * theta.sin()) * rho;
-            pose(&(Point3::new(p.x, p.y, height) - z * depth), rotation)
-        };
-        let theta1 = TAU * c.turns;
-        let n = (72.0 * c.turns).ceil() as usize;
-        let mut wrap = Vec::with_capacity(n + 1);
-        let mut last_rho = c.end_radius_m;
-        let mut last_h = 0.0;
-        for k in 0..=n {
-            let theta = theta1 * k as f64 / n as f64;
-            let rho = g.radius_for(theta, length).max(c.end_radius_m);
-            let (_, h) = g.unwrapped(theta, rho);
-            last_rho = rho;
-            last_h = anchor.z + h;
-            wrap.push(at(theta, rho, last_h));
-        }
-        // Down to the pad and round past the peg, below its tips.
-        let pad = obs.scene.pad_top_m();
-        let low = pad
-            + ins.jaw_length_m.min(0.0)
-            + obs.scene.thread().map_or(0.0006, |t| t.radius_m())
-            + 0.0003;
-        let m = 24;
-        let mut sweep = Vec::with_capacity(m + 2);
-        for k in 0..=m {
-            let f = k as f64 / m as f64;
-            let theta = theta1 + c.sweep_rad * f;
-            let rho = last_rho + (c.sweep_radius_m - last_rho) * f.min(0.3) / 0.3;
-            let height = last_h + (low - last_h) * (f / 0.3).min(1.0);
-            sweep.push(at(theta, rho, height));
-        }
-        let out = theta1 + c.sweep_rad;
-        sweep.push(at(out, c.sweep_radius_m + 0.004, low));
-        Some((wrap, sweep))
-    }
-
-    /// The thread particle nearest below the peg's tips, under the loop.
-    fn under_tips(&self, obs: &ExpertObservation<'_>, peg: ArmId) -> Option<usize> {
-        let rope = obs.scene.thread()?;
-        let ins = &obs.scene.instrument().spec;
-        let tool = obs.workspace_from_tool(peg);
-        let tips = tool * Point3::new(0.0, 0.0, ins.jaw_length_m);
-        let p = rope.positions();
-        let (lo, hi) = (2, self.end.saturating_sub(1));
-        (lo..hi).filter(|i| p[*i].z < tips.z).min_by(|a, b| {
-            let da = Vector2::new(p[*a].x - tips.x, p[*a].y - tips.y).norm();
-            let db = Vector2::new(p[*b].x - tips.x, p[*b].y - tips.y).norm();
-            da.total_cmp(&db)
-        })
+        let depth = ins.jaw_length_m - self.choices.tip_inset_m;
+        let e1 = self.pull_dir;
+        let e2 = Vector3::z().cross(&e1) * self.sense;
+        let p = self.post + (e1 * theta.cos() + e2 * theta.sin()) * rho;
+        let tips_z = obs.scene.pad_top_m() + self.choices.post_tip_height_m;
+        pose(
+            &(Point3::new(p.x, p.y, tips_z + height) - z * depth),
+            rotation,
+        )
     }
 }
 
@@ -442,8 +437,6 @@ struct WrapGeometry {
     alpha_in: f64,
     /// Height of the loop above the anchor, m.
     ring_height_m: f64,
-    e1: Vector3<f64>,
-    e2: Vector3<f64>,
 }
 
 impl WrapGeometry {
@@ -484,7 +477,7 @@ impl Expert for KnotTyingExpert {
         let now = obs.time_s;
         let mut plans = self.plans.take().unwrap_or_else(|| plans_from(obs));
         let e = self.spec.expert.clone();
-        let wrapper = match self.wrapper {
+        let peg = match self.peg {
             Some(a) => a,
             None => {
                 // The arm on the side of the thread's free end picks it up.
@@ -494,68 +487,59 @@ impl Expert for KnotTyingExpert {
                     .and_then(|r| r.positions().last().copied())
                     .map_or(0.0, |p| p.x);
                 let arm = if x >= 0.0 { ArmId::Psm1 } else { ArmId::Psm2 };
-                self.wrapper = Some(arm);
+                self.peg = Some(arm);
                 arm
             }
         };
-        let peg = other_arm(wrapper);
+        let wrapper = other_arm(peg);
         let sp = self.speeds;
         let elapsed = now - self.phase_start_s;
-        let end = self.end;
+        let c = self.choices;
         match self.phase {
             Phase::Start => {
-                if self.plan_wrap(obs).is_some() {
-                    if let Some((_, hover)) = self.pinch(obs, wrapper, self.end, None) {
-                        plans.get_mut(wrapper).move_to(hover, e.open_jaw_rad, &sp);
+                if self.plan(obs).is_some() {
+                    if let Some((_, hover)) = self.pinch(obs, peg, self.end, None) {
+                        plans.get_mut(peg).move_to(hover, e.open_jaw_rad, &sp);
                     }
                     self.enter(Phase::ReachEnd, now);
                 }
             }
             Phase::ReachEnd => {
-                if plans.get(wrapper).idle() {
-                    if let Some((grasp, _)) = self.pinch(obs, wrapper, end, None) {
+                if plans.get(peg).idle() {
+                    if let Some((grasp, _)) = self.pinch(obs, peg, self.end, None) {
                         plans
-                            .get_mut(wrapper)
+                            .get_mut(peg)
                             .move_to(grasp, e.open_jaw_rad, &sp.scaled(0.5));
-                        plans.get_mut(wrapper).wait(e.pause_s);
+                        plans.get_mut(peg).wait(e.pause_s);
                     }
                     self.enter(Phase::DescendEnd, now);
                 }
             }
             Phase::DescendEnd => {
-                if plans.get(wrapper).idle() {
-                    let p = plans.get(wrapper).end_pose();
-                    plans.get_mut(wrapper).move_to(p, e.grip_jaw_rad, &sp);
+                if plans.get(peg).idle() {
+                    let p = plans.get(peg).end_pose();
+                    plans.get_mut(peg).move_to(p, e.grip_jaw_rad, &sp);
                     self.enter(Phase::GripEnd, now);
                 }
             }
             Phase::GripEnd => {
-                if obs.scene.held_by(wrapper) == Some(ObjectKind::Thread)
-                    && plans.get(wrapper).idle()
-                {
-                    let p = plans.get(wrapper).end_pose();
+                if obs.scene.held_by(peg) == Some(ObjectKind::Thread) && plans.get(peg).idle() {
+                    let p = plans.get(peg).end_pose();
                     let up = pose(
-                        &Point3::from(p.translation.vector + Vector3::z() * 0.01),
+                        &Point3::from(p.translation.vector + Vector3::z() * 0.012),
                         p.rotation,
                     );
-                    plans.get_mut(wrapper).move_to(up, e.grip_jaw_rad, &sp);
-                    if let Some((wrap, _)) = self.wrap_path(obs, wrapper)
-                        && let Some(first) = wrap.first()
-                    {
-                        plans.get_mut(wrapper).move_to(*first, e.grip_jaw_rad, &sp);
-                    }
+                    plans.get_mut(peg).move_to(up, e.grip_jaw_rad, &sp);
                     let post = self.post_pose(obs, peg);
-                    let above = pose(
-                        &Point3::from(post.translation.vector + Vector3::z() * 0.01),
-                        post.rotation,
-                    );
-                    plans.get_mut(peg).move_to(above, 0.0, &sp);
-                    plans.get_mut(peg).move_to(post, 0.0, &sp.scaled(0.6));
-                    self.enter(Phase::Lift, now);
-                } else if plans.get(wrapper).idle() && elapsed > e.grasp_timeout_s {
+                    plans
+                        .get_mut(peg)
+                        .move_to(post, e.grip_jaw_rad, &sp.scaled(0.6));
+                    plans.get_mut(peg).wait(e.pause_s);
+                    self.enter(Phase::Post, now);
+                } else if plans.get(peg).idle() && elapsed > e.grasp_timeout_s {
                     self.attempts += 1;
-                    let p = plans.get(wrapper).end_pose();
-                    plans.get_mut(wrapper).move_to(p, e.open_jaw_rad, &sp);
+                    let p = plans.get(peg).end_pose();
+                    plans.get_mut(peg).move_to(p, e.open_jaw_rad, &sp);
                     self.enter(
                         if self.attempts > 3 {
                             Phase::Done
@@ -566,104 +550,129 @@ impl Expert for KnotTyingExpert {
                     );
                 }
             }
-            Phase::Lift => {
-                if plans.get(wrapper).idle() && plans.get(peg).idle() {
-                    if let Some((wrap, sweep)) = self.wrap_path(obs, wrapper) {
-                        if !self.skip_wrap {
-                            plans
-                                .get_mut(wrapper)
-                                .follow(&wrap, e.grip_jaw_rad, &sp.scaled(0.8));
-                        }
+            Phase::Post => {
+                if plans.get(peg).idle() {
+                    if let Some((_, hover)) = self.pinch(obs, wrapper, self.middle, None) {
+                        plans.get_mut(wrapper).move_to(hover, e.open_jaw_rad, &sp);
+                    }
+                    self.enter(Phase::ReachMiddle, now);
+                }
+            }
+            Phase::ReachMiddle => {
+                if plans.get(wrapper).idle() {
+                    if let Some((grasp, _)) = self.pinch(obs, wrapper, self.middle, None) {
                         plans
                             .get_mut(wrapper)
-                            .follow(&sweep, e.grip_jaw_rad, &sp.scaled(0.6));
+                            .move_to(grasp, e.open_jaw_rad, &sp.scaled(0.5));
+                        plans.get_mut(wrapper).wait(e.pause_s);
                     }
-                    self.enter(Phase::Wrap, now);
+                    self.enter(Phase::DescendMiddle, now);
                 }
             }
-            Phase::Wrap => {
+            Phase::DescendMiddle => {
                 if plans.get(wrapper).idle() {
-                    self.enter(Phase::Sweep, now);
-                }
-            }
-            Phase::Sweep => {
-                let p = plans.get(peg).end_pose();
-                plans.get_mut(peg).move_to(p, e.open_jaw_rad, &sp);
-                self.enter(Phase::PegOpen, now);
-            }
-            Phase::PegOpen => {
-                if plans.get(peg).idle() {
-                    if let Some(i) = self.under_tips(obs, peg) {
-                        let z = plans.get(peg).end_pose().rotation * Vector3::z();
-                        if let Some((grasp, _)) = self.pinch(obs, peg, i, Some(z)) {
-                            plans
-                                .get_mut(peg)
-                                .move_to(grasp, e.open_jaw_rad, &sp.scaled(0.4));
-                            plans.get_mut(peg).wait(e.pause_s);
-                        }
-                    }
-                    self.enter(Phase::PegDescend, now);
-                }
-            }
-            Phase::PegDescend => {
-                if plans.get(peg).idle() {
-                    let p = plans.get(peg).end_pose();
-                    plans.get_mut(peg).move_to(p, e.grip_jaw_rad, &sp);
-                    self.enter(Phase::PegGrip, now);
-                }
-            }
-            Phase::PegGrip => {
-                if obs.scene.held_by(peg) == Some(ObjectKind::Thread) && plans.get(peg).idle() {
                     let p = plans.get(wrapper).end_pose();
-                    plans.get_mut(wrapper).move_to(p, e.open_jaw_rad, &sp);
-                    let back = pose(
-                        &Point3::from(p.translation.vector + Vector3::z() * 0.015),
+                    plans.get_mut(wrapper).move_to(p, e.grip_jaw_rad, &sp);
+                    self.enter(Phase::GripMiddle, now);
+                }
+            }
+            Phase::GripMiddle => {
+                if obs.scene.held_by(wrapper) == Some(ObjectKind::Thread)
+                    && plans.get(wrapper).idle()
+                {
+                    let p = plans.get(wrapper).end_pose();
+                    let up = pose(
+                        &Point3::from(p.translation.vector + Vector3::z() * 0.012),
                         p.rotation,
                     );
-                    plans.get_mut(wrapper).move_to(back, e.open_jaw_rad, &sp);
-                    self.enter(Phase::Release, now);
-                } else if plans.get(peg).idle() && elapsed > e.grasp_timeout_s {
+                    plans.get_mut(wrapper).move_to(up, e.grip_jaw_rad, &sp);
+                    self.plans = Some(plans);
+                    let start = self
+                        .spiral(obs, SPIRAL_START_RAD)
+                        .and_then(|s| s.first().copied())
+                        .map(|(t, r, h)| self.around(obs, wrapper, t, r, h));
+                    plans = self.plans.take().unwrap_or_else(|| plans_from(obs));
+                    if let Some(start) = start {
+                        plans
+                            .get_mut(wrapper)
+                            .move_to(start, e.grip_jaw_rad, &sp.scaled(0.6));
+                    }
+                    self.enter(Phase::Lift, now);
+                } else if plans.get(wrapper).idle() && elapsed > e.grasp_timeout_s {
                     self.attempts += 1;
-                    let p = plans.get(peg).end_pose();
-                    plans.get_mut(peg).move_to(p, e.open_jaw_rad, &sp);
+                    let p = plans.get(wrapper).end_pose();
+                    plans.get_mut(wrapper).move_to(p, e.open_jaw_rad, &sp);
                     self.enter(
                         if self.attempts > 3 {
                             Phase::Done
                         } else {
-                            Phase::PegOpen
+                            Phase::ReachMiddle
                         },
                         now,
                     );
                 }
             }
-            Phase::Release => {
+            Phase::Lift => {
                 if plans.get(wrapper).idle() {
-                    let q = plans.get(peg).end_pose();
-                    let up = pose(
-                        &Point3::from(q.translation.vector + Vector3::z() * self.choices.rise_m),
-                        q.rotation,
-                    );
+                    self.plans = Some(plans);
+                    let spiral = self.spiral(obs, SPIRAL_START_RAD).unwrap_or_default();
+                    let path: Vec<Pose> = if self.skip_wrap {
+                        Vec::new()
+                    } else {
+                        spiral
+                            .iter()
+                            .map(|(t, r, h)| self.around(obs, wrapper, *t, *r, *h))
+                            .collect()
+                    };
+                    let (last, rho, _) =
+                        spiral.last().copied().unwrap_or((0.0, c.end_radius_m, 0.0));
+                    let strip = [
+                        self.around(obs, wrapper, last + 0.15, rho, 0.0),
+                        self.around(
+                            obs,
+                            wrapper,
+                            last + 0.3,
+                            rho.max(c.strip_radius_m),
+                            -c.strip_below_tips_m,
+                        ),
+                    ];
+                    plans = self.plans.take().unwrap_or_else(|| plans_from(obs));
+                    if !path.is_empty() {
+                        plans
+                            .get_mut(wrapper)
+                            .follow(&path, e.grip_jaw_rad, &sp.scaled(0.6));
+                    }
                     plans
-                        .get_mut(peg)
-                        .move_to(up, e.grip_jaw_rad, &sp.scaled(0.6));
-                    self.enter(Phase::Rise, now);
+                        .get_mut(wrapper)
+                        .follow(&strip, e.grip_jaw_rad, &sp.scaled(0.4));
+                    self.enter(Phase::Wrap, now);
                 }
             }
-            Phase::Rise => {
-                if plans.get(peg).idle() {
-                    let q = plans.get(peg).end_pose();
-                    let away = self.pull_dir * self.choices.pull_m
-                        + Vector3::z() * (0.3 * self.choices.pull_m);
-                    plans.get_mut(peg).move_to(
-                        pose(&Point3::from(q.translation.vector + away), q.rotation),
-                        e.grip_jaw_rad,
-                        &sp.scaled(0.4),
-                    );
-                    plans.get_mut(peg).wait(e.pause_s + 0.3);
-                    self.enter(Phase::Tighten, now);
+            Phase::Wrap => {
+                if plans.get(wrapper).idle() {
+                    self.enter(Phase::Strip, now);
                 }
             }
-            Phase::Tighten => {
+            Phase::Strip => {
+                // The peg rises out of what is left of the loop, then pulls the end away.
+                let q = plans.get(peg).end_pose();
+                let up = pose(
+                    &Point3::from(q.translation.vector + Vector3::z() * 0.012),
+                    q.rotation,
+                );
+                plans
+                    .get_mut(peg)
+                    .move_to(up, e.grip_jaw_rad, &sp.scaled(0.5));
+                let away = Vector3::z() * 0.012 + self.pull_dir * c.pull_m;
+                plans.get_mut(peg).move_to(
+                    pose(&Point3::from(q.translation.vector + away), q.rotation),
+                    e.grip_jaw_rad,
+                    &sp.scaled(0.4),
+                );
+                plans.get_mut(peg).wait(e.pause_s + 0.3);
+                self.enter(Phase::Pull, now);
+            }
+            Phase::Pull => {
                 if plans.get(peg).idle() {
                     self.enter(Phase::Done, now);
                 }
