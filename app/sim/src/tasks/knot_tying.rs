@@ -11,12 +11,15 @@
 //! threshold, 3 for a trefoil (an overhand knot).
 //!
 //! Status: the expert does not tie the knot yet (0 of 6 seeds). The thread no longer stretches
-//! (the rope's tethers), no arm reaches a joint limit, but a virtual pull-through (the end
-//! drawn up the peg's axis) never gives a knot during the wrap: the thread from the peg's grip
-//! to the wrapper's coils round the peg's jaws as the wrapper circles them and cancels the
-//! loop of the standing part, and the standing part sags below the tips on some seeds.
-//! Untried fixes: roll the peg with the wrapper's circle (so the end's thread does not coil),
-//! or keep the wrapper's grip below the tips so that thread hangs clear of the jaws.
+//! (the rope's tethers) and no arm reaches a joint limit, but a virtual pull-through (the end
+//! drawn straight up the peg's axis from its grip) never gives a knot at any time during the
+//! wrap, so the loop never encircles the peg's jaws: the spiral's radius is clamped to
+//! `MAX_RADIUS_M`, so the thread from the anchor starts slack, sags onto the pad and passes
+//! under the peg's tips; with the clamp raised (24 mm) it is straight at first but slides
+//! down the jaws and off their tips as the wrapper passes the anchor's side. Also tried,
+//! without a knot: tips 1 mm above the pad (the thread cannot pass under them), and the peg
+//! rolling with the wrapper's circle so the thread from its grip does not coil round the jaws
+//! (which brushes the roll limit, 260 degrees).
 
 use std::f64::consts::{PI, TAU};
 
