@@ -423,3 +423,45 @@ proptest! {
         prop_assert!(all_finite(&rope));
     }
 }
+
+/// A light thread (the knot task's: 6.5 cm, 1e-4 kg/m, 16 substeps of 4 ms) anchored at one
+/// end and pulled past its length by a grasp at the other: the chain alone stretches, the
+/// tethers keep every particle within its rest arc length of the anchor.
+#[test]
+fn tethers_keep_a_pulled_thread_inextensible() {
+    let pulled = |tethers: bool| {
+        let params = RopeParams {
+            substeps: 16,
+            mass_per_m: 1e-4,
+            damping: 2.0,
+            tethers,
+            ..RopeParams::default()
+        };
+        let a = Point3::new(0.0, 0.0, 0.01);
+        let mut rope = Rope::new(&[a, Point3::new(0.065, 0.0, 0.01)], 0.0006, params).unwrap();
+        rope.set_anchor(0, Some(a)).unwrap();
+        let n = rope.particle_count();
+        let id = AttachmentId(1);
+        rope.attach(id, n - 1, rope.positions()[n - 1]).unwrap();
+        for k in 1..=250 {
+            let x = 0.065 + 0.005 * f64::from(k) / 250.0;
+            rope.move_attachment(id, Point3::new(x, 0.0, 0.01)).unwrap();
+            rope.step(0.004, gravity(), &[]).unwrap();
+            assert!(all_finite(&rope));
+        }
+        let seg = rope.segment_length_m();
+        let worst = rope
+            .positions()
+            .iter()
+            .enumerate()
+            .skip(1)
+            .map(|(i, p)| (p - a).norm() / (seg * i as f64) - 1.0)
+            .fold(f64::MIN, f64::max);
+        (worst, n)
+    };
+    let (free, n) = pulled(false);
+    let (tethered, _) = pulled(true);
+    println!("{n} particles: beyond the arc length {free:.4} without tethers, {tethered:.6} with");
+    assert!(free > 0.01, "the chain alone stretches: {free}");
+    assert!(tethered < 1e-6, "tethered: {tethered}");
+}
