@@ -194,8 +194,15 @@ const JAW_WRAP_RADIUS_M: f64 = 0.0023;
 /// the thread from the anchor then passes beside the peg's jaws, not over them.
 const SPIRAL_START_RAD: f64 = -0.6;
 
+/// Tilt of the peg's jaws from straight down, toward the heading (away from the anchor), rad:
+/// the thread from the anchor then pulls the loop up the jaws, not off their tips.
+const PEG_TILT_RAD: f64 = 0.8;
+
+/// How far the peg draws back along its jaws out of the loop, m.
+const RETRACT_M: f64 = 0.02;
+
 /// Largest radius of the wrapper's spiral, m.
-const MAX_RADIUS_M: f64 = 0.014;
+const MAX_RADIUS_M: f64 = 0.02;
 
 /// The scripted expert of the knot.
 #[derive(Debug, Clone)]
@@ -232,7 +239,7 @@ impl KnotTyingExpert {
         let choices = Choices {
             post_distance_m: uniform(&mut rng, 0.013, 0.017),
             post_offset_m: uniform(&mut rng, 0.004, 0.006),
-            post_tip_height_m: uniform(&mut rng, 0.0045, 0.0055),
+            post_tip_height_m: uniform(&mut rng, 0.004, 0.005),
             slack_m: uniform(&mut rng, -0.0005, 0.0),
             end_radius_m: uniform(&mut rng, 0.008, 0.009),
             loop_above_tips_m: uniform(&mut rng, 0.004, 0.006),
@@ -381,8 +388,7 @@ impl KnotTyingExpert {
     fn post_pose(&self, obs: &ExpertObservation<'_>, peg: ArmId) -> Pose {
         let current = obs.workspace_from_tool(peg);
         let ins = &obs.scene.instrument().spec;
-        let natural = current.rotation * Vector3::z();
-        let z = downward(&natural, 0.05);
+        let z = self.jaw_axis();
         let rotation = pinch_rotation(&self.pull_dir, &z, &current.rotation);
         let tips = Point3::new(
             self.post.x,
@@ -397,6 +403,10 @@ impl KnotTyingExpert {
 
     /// The wrapper's tool pose with its grip at angle `theta` (from the heading, in the
     /// wrap's sense), radius `rho` from the post's axis, `height` above the peg's tips.
+    fn jaw_axis(&self) -> Vector3<f64> {
+        (self.pull_dir * PEG_TILT_RAD.sin() - Vector3::z() * PEG_TILT_RAD.cos()).normalize()
+    }
+
     fn around(
         &self,
         obs: &ExpertObservation<'_>,
@@ -414,14 +424,18 @@ impl KnotTyingExpert {
         let ins = &obs.scene.instrument().spec;
         let z = rotation * Vector3::z();
         let depth = ins.jaw_length_m - self.choices.tip_inset_m;
+        let a = self.jaw_axis();
         let e1 = self.pull_dir;
-        let e2 = Vector3::z().cross(&e1) * self.sense;
-        let p = self.post + (e1 * theta.cos() + e2 * theta.sin()) * rho;
-        let tips_z = obs.scene.pad_top_m() + self.choices.post_tip_height_m;
-        pose(
-            &(Point3::new(p.x, p.y, tips_z + height) - z * depth),
-            rotation,
-        )
+        let b1 = (e1 - a * e1.dot(&a)).normalize();
+        let b2 = -a.cross(&b1) * self.sense;
+        let tips = Point3::new(
+            self.post.x,
+            self.post.y,
+            obs.scene.pad_top_m() + self.choices.post_tip_height_m,
+        );
+        let mut p = tips - a * height + (b1 * theta.cos() + b2 * theta.sin()) * rho;
+        p.z = p.z.max(obs.scene.pad_top_m() + 0.002);
+        pose(&(p - z * depth), rotation)
     }
 }
 
@@ -631,13 +645,7 @@ impl Expert for KnotTyingExpert {
                         spiral.last().copied().unwrap_or((0.0, c.end_radius_m, 0.0));
                     let strip = [
                         self.around(obs, wrapper, last + 0.15, rho, 0.0),
-                        self.around(
-                            obs,
-                            wrapper,
-                            last + 0.3,
-                            rho.max(c.strip_radius_m),
-                            -c.strip_below_tips_m,
-                        ),
+                        self.around(obs, wrapper, last + 0.3, 0.4 * rho, -0.01),
                     ];
                     plans = self.plans.take().unwrap_or_else(|| plans_from(obs));
                     if !path.is_empty() {
@@ -657,18 +665,18 @@ impl Expert for KnotTyingExpert {
                 }
             }
             Phase::Strip => {
-                // The peg rises out of what is left of the loop, then pulls the end away.
+                // The peg draws back along its jaws out of the loop, carrying the end through
+                // it, then pulls the end away.
                 let q = plans.get(peg).end_pose();
-                let up = pose(
-                    &Point3::from(q.translation.vector + Vector3::z() * 0.012),
-                    q.rotation,
-                );
-                plans
-                    .get_mut(peg)
-                    .move_to(up, e.grip_jaw_rad, &sp.scaled(0.5));
-                let away = Vector3::z() * 0.012 + self.pull_dir * c.pull_m;
+                let back = q.translation.vector - self.jaw_axis() * RETRACT_M;
                 plans.get_mut(peg).move_to(
-                    pose(&Point3::from(q.translation.vector + away), q.rotation),
+                    pose(&Point3::from(back), q.rotation),
+                    e.grip_jaw_rad,
+                    &sp.scaled(0.4),
+                );
+                let away = back + Vector3::z() * 0.005 + self.pull_dir * c.pull_m;
+                plans.get_mut(peg).move_to(
+                    pose(&Point3::from(away), q.rotation),
                     e.grip_jaw_rad,
                     &sp.scaled(0.4),
                 );
