@@ -1,25 +1,25 @@
 //! Knot tying: a thread comes out of a small mound on the pad (as where a stitch leaves the
 //! tissue) and lies on the pad in a U. One arm (the peg) picks up the free end and holds it
-//! up, jaws down, beside the thread's first leg. The other (the wrapper) grips the thread part
-//! way along and winds it round the peg's jaws on a spiral that keeps the thread from the
-//! anchor just straight (a loop that climbs toward the wrapper's grip); it then pulls the loop
-//! down off the peg's tips, over the end the peg holds, and the peg rises and pulls the end
-//! away: an overhand knot. (Passing the end up through a loop that climbs from the standing
-//! part toward the grip gives a trefoil; checked on constructed polylines while designing.)
+//! beside the thread's first leg, its jaws tilted down and away from the anchor (so the
+//! thread from the anchor pulls a loop up the jaws, not off their tips). The other (the
+//! wrapper) grips the thread part way along and winds it round the peg's jaws on a spiral
+//! that keeps the thread from the anchor just straight (a loop that climbs toward the
+//! wrapper's grip), then pulls the loop along the jaws toward their tips; the peg draws back
+//! along its jaws out of the loop, carrying the end through it, and pulls the end away: an
+//! overhand knot. (Passing the end through a loop that climbs from the standing part toward
+//! the grip gives a trefoil; checked on constructed polylines while designing.)
 //!
 //! Success: the thread's knot determinant (closing its ends at infinity) is at least the
 //! threshold, 3 for a trefoil (an overhand knot).
 //!
-//! Status: the expert does not tie the knot yet (0 of 6 seeds). The thread no longer stretches
-//! (the rope's tethers) and no arm reaches a joint limit, but a virtual pull-through (the end
-//! drawn straight up the peg's axis from its grip) never gives a knot at any time during the
-//! wrap, so the loop never encircles the peg's jaws: the spiral's radius is clamped to
-//! `MAX_RADIUS_M`, so the thread from the anchor starts slack, sags onto the pad and passes
-//! under the peg's tips; with the clamp raised (24 mm) it is straight at first but slides
-//! down the jaws and off their tips as the wrapper passes the anchor's side. Also tried,
-//! without a knot: tips 1 mm above the pad (the thread cannot pass under them), and the peg
-//! rolling with the wrapper's circle so the thread from its grip does not coil round the jaws
-//! (which brushes the roll limit, 260 degrees).
+//! Status: below the 90 % bar (9 of 20 seeds, realistic preset). Where it fails, the loop never
+//! encircles the peg's jaws (a virtual pull-through, the end drawn up the peg's axis, gives no
+//! knot at any time during the wrap): the thread from the anchor passes beside or under the
+//! jaws. The pull after the draw-back changes nothing (no pull, or a pull the other way, tie
+//! the same seeds); the wrapper letting go before it unties every knot. Tried without gain:
+//! tilt 0.6-1.0 rad, draw-back 15-30 mm, +-0.1-0.2 turns, spiral start 0 or -1 rad, +-2 mm
+//! slack. The next lever is the wrap itself: close the loop on the jaws in feedback (watch
+//! the thread's winding round the jaw axis and keep circling until it is one turn).
 
 use std::f64::consts::{PI, TAU};
 
