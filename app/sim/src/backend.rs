@@ -137,6 +137,8 @@ pub struct SimBackend {
 /// One simulated camera, reading the render thread's newest frame.
 pub struct SimCamera {
     camera: CameraId,
+    /// Its slot in [`CameraId::ALL`] order.
+    index: usize,
     shared: Arc<Shared>,
 }
 
@@ -152,11 +154,7 @@ impl CameraSource for SimCamera {
                 reason,
             });
         }
-        let index = CameraId::ALL
-            .iter()
-            .position(|c| *c == self.camera)
-            .unwrap_or(0);
-        Ok(lock(&self.shared.frames[index]).take())
+        Ok(lock(&self.shared.frames[self.index]).take())
     }
 }
 
@@ -213,8 +211,10 @@ impl SimBackend {
     pub fn cameras(&self) -> Vec<SimCamera> {
         CameraId::ALL
             .iter()
-            .map(|camera| SimCamera {
+            .enumerate()
+            .map(|(index, camera)| SimCamera {
                 camera: *camera,
+                index,
                 shared: Arc::clone(&self.shared),
             })
             .collect()

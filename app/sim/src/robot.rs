@@ -97,6 +97,25 @@ pub struct SimRobot {
     suj_reported: SujJoints,
     psms: Bimanual<SimPsm>,
     time_s: f64,
+    /// The table, fixed in the world where the reference set-up's camera looked.
+    world_from_workspace: Pose,
+}
+
+/// The workspace seen by `world_from_camera`: see [`SimRobot::world_from_workspace`]. The
+/// table top is 2 cm below the view centre, so the home tool tips hover about 3 cm above it.
+fn workspace_in_view(world_from_camera: &Pose) -> Pose {
+    let centre = world_from_camera * Point3::new(0.0, 0.0, WORKSPACE_DEPTH_M);
+    let x = world_from_camera.rotation * nalgebra::Vector3::x();
+    let x = nalgebra::Vector3::new(x.x, x.y, 0.0).normalize();
+    let z = nalgebra::Vector3::z();
+    let y = z.cross(&x);
+    let rotation = nalgebra::UnitQuaternion::from_rotation_matrix(
+        &nalgebra::Rotation3::from_basis_unchecked(&[x, y, z]),
+    );
+    Pose::from_parts(
+        nalgebra::Translation3::new(centre.x, centre.y, centre.z - TABLE_BELOW_CENTRE_M),
+        rotation,
+    )
 }
 
 /// Depth of the workspace centre along the optical axis, metres.
@@ -161,6 +180,8 @@ impl SimRobot {
             let q_true = std::array::from_fn(|i| home[i] - offsets[i]);
             SimPsm::new(q_true, offsets, backlash, home)
         });
+        let world_from_workspace =
+            workspace_in_view(&model.world_from_left_camera(&suj_true.ecm, &config.ecm_q));
         Ok(SimRobot {
             model,
             config,
@@ -169,6 +190,7 @@ impl SimRobot {
             suj_reported,
             psms,
             time_s: 0.0,
+            world_from_workspace,
         })
     }
 
@@ -249,23 +271,11 @@ impl SimRobot {
     }
 
     /// The task workspace in the world: origin on the table top straight below the point
-    /// 12 cm along the TRUE camera's optical axis, z up, x along the camera's x projected
-    /// onto the table. Scenes are built in this frame. The table top is 2 cm below that
-    /// point, so the home tool tips hover about 3 cm above it.
+    /// 12 cm along the reference set-up's TRUE optical axis, z up, x along the camera's x
+    /// projected onto the table. Scenes are built in this frame. The table stays put when
+    /// set-up joints move, as a real one does.
     pub fn world_from_workspace(&self) -> Pose {
-        let camera = self.true_world_from_camera();
-        let centre = camera * Point3::new(0.0, 0.0, WORKSPACE_DEPTH_M);
-        let x = camera.rotation * nalgebra::Vector3::x();
-        let x = nalgebra::Vector3::new(x.x, x.y, 0.0).normalize();
-        let z = nalgebra::Vector3::z();
-        let y = z.cross(&x);
-        let rotation = nalgebra::UnitQuaternion::from_rotation_matrix(
-            &nalgebra::Rotation3::from_basis_unchecked(&[x, y, z]),
-        );
-        Pose::from_parts(
-            nalgebra::Translation3::new(centre.x, centre.y, centre.z - TABLE_BELOW_CENTRE_M),
-            rotation,
-        )
+        self.world_from_workspace
     }
 
     /// The TRUE tool frame in the world.

@@ -108,23 +108,10 @@ impl Simulator {
     /// The TRUE instrument states in the workspace frame.
     pub fn tool_states(&self) -> Bimanual<ToolState> {
         let workspace_from_world = self.robot.world_from_workspace().inverse();
-        let model = self.robot.model();
-        Bimanual::new(ArmId::Psm1, ArmId::Psm2).map(|_, arm| {
-            let q = self.robot.psm(arm).true_q();
-            let q6: [f64; 6] = std::array::from_fn(|i| q[i]);
-            let world_from_rcm = model
-                .suj_psm
-                .get(arm)
-                .world_from_rcm(self.robot.suj_true().psm.get(arm));
-            let frames = model.psm.chain.frames(&q6);
-            // Frame 3 turns with the roll joint about the shaft's axis; its origin is where
-            // the shaft ends at the wrist.
-            let rcm_from_shaft = frames.get(3).copied().unwrap_or_else(Pose::identity);
-            ToolState {
-                workspace_from_tool: workspace_from_world * self.robot.true_world_from_tool(arm),
-                workspace_from_shaft: workspace_from_world * world_from_rcm * rcm_from_shaft,
-                jaw_rad: q[6],
-            }
+        Bimanual::new(ArmId::Psm1, ArmId::Psm2).map(|_, arm| ToolState {
+            workspace_from_tool: workspace_from_world * self.robot.true_world_from_tool(arm),
+            workspace_from_shaft: workspace_from_world * self.robot.true_world_from_shaft(arm),
+            jaw_rad: self.robot.true_jaw_rad(arm),
         })
     }
 
