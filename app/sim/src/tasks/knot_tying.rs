@@ -12,14 +12,52 @@
 //! Success: the thread's knot determinant (closing its ends at infinity) is at least the
 //! threshold, 3 for a trefoil (an overhand knot).
 //!
-//! Status: below the 90 % bar (9 of 20 seeds, realistic preset). Where it fails, the loop never
-//! encircles the peg's jaws (a virtual pull-through, the end drawn up the peg's axis, gives no
-//! knot at any time during the wrap): the thread from the anchor passes beside or under the
-//! jaws. The pull after the draw-back changes nothing (no pull, or a pull the other way, tie
-//! the same seeds); the wrapper letting go before it unties every knot. Tried without gain:
-//! tilt 0.6-1.0 rad, draw-back 15-30 mm, +-0.1-0.2 turns, spiral start 0 or -1 rad, +-2 mm
-//! slack. The next lever is the wrap itself: close the loop on the jaws in feedback (watch
-//! the thread's winding round the jaw axis and keep circling until it is one turn).
+//! Status: below the 90 % bar (9 of 20 seeds, realistic preset).
+//! - An earlier reading was that the failing seeds never loop round the jaws. The
+//!   measurements below show that every seed does, and that the order of the loop's strands
+//!   decides the outcome.
+//! - The pull after the draw-back changes nothing: no pull, or a pull the other way, ties the
+//!   same seeds.
+//! - Also tried in the second session, without gain:
+//!   - tilt 0.6-1.0 rad;
+//!   - draw-back 15-30 mm;
+//!   - ±0.1-0.2 turns;
+//!   - spiral start at 0 or -1 rad;
+//!   - ±2 mm of slack.
+//!
+//! What the third session measured (diagnostics: the thread's winding round the peg's jaw
+//! axis, and the axial position along the jaws of every thread particle within 4 mm of that
+//! axis, at the end of the wrap):
+//! - Every seed wraps: winding 1.4-1.6 turns. Because the jaws tilt away from the anchor and
+//!   the anchor lies about 5 mm above the hinge along the jaw axis, the thread from the anchor
+//!   pulls the loop up against the wrist (axial 0-2 mm of the 9 mm jaws).
+//! - What decides the outcome is the order of the loop's two strands along the jaws.
+//!   - In all 9 successes, the strand to the wrapper ends at the hinge or above it (axial
+//!     0 or -1 mm). Most dip a little first (axial 1, 2, 3, 3, 2, 1, 0).
+//!   - In 5 of the 11 failures (seeds 0, 6, 10, 11, 12), it runs down to the tips instead
+//!     (axial 0 … 7).
+//!   - The other 6 failures (seeds 2, 4, 8, 9, 16, 19) lie flat against the wrist. So do two
+//!     of the successes. With a flat loop, the crossing is a coin toss.
+//! - The knot determinant, with the ends closed at infinity, is already 3 during some wraps
+//!   (seeds 0, 1, 6, 9, 10), and so is the virtual pull-through. Neither tells a wrap that
+//!   will tie from one that will not.
+//! - No gain from these:
+//!   - raising the wrapper 4-12 mm over the last 30 % of the turn, with or without the strip
+//!     kept at that height;
+//!   - a strip that pulls outward, not down;
+//!   - 1.5 or 2 turns;
+//!   - the opposite sense (4 of 20);
+//!   - the wrapper letting go before the pull (4 of 20);
+//!   - 32 rope substeps (the grasps then fail).
+//! - Also tried: the surgeon's instrument tie, in which the peg's jaws stay empty during the
+//!   wrap and then reach the end through the loop. Lifting the thread and wrapping it drags
+//!   the free end 10-20 mm away from under the peg, both with the 65 mm thread and with a
+//!   90 mm one.
+//!
+//! The next lever: set the strand order on the jaws on purpose. For example, end the wrap
+//! with the wrapper's strand crossing over the standing part on the wrist side, and check the
+//! order (the axial profile above) before the draw-back. Or lower the loop to the middle of
+//! the jaws, so that it does not jam against the wrist.
 
 use std::f64::consts::{PI, TAU};
 
