@@ -121,7 +121,7 @@ impl Default for InstrumentSpec {
             jaw_thickness_m: 0.001,
             wrist_radius_m: 0.0025,
             shaft_radius_m: 0.003,
-            shaft_length_m: 0.08,
+            shaft_length_m: 0.25,
             jaw_friction: 0.9,
             deformable_friction: 0.3,
         }
