@@ -105,7 +105,8 @@ pub struct InstrumentSpec {
     pub wrist_radius_m: f64,
     /// Radius of the shaft, m.
     pub shaft_radius_m: f64,
-    /// Length of shaft modelled from the wrist back, m.
+    /// Length of shaft modelled from the wrist back, m. Longer than any insertion (the PSM's
+    /// is at most 0.24 m), so that the drawn shaft always reaches past the RCM.
     pub shaft_length_m: f64,
     /// Friction of the jaws' faces against rigid objects.
     pub jaw_friction: f64,
