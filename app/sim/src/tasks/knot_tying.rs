@@ -39,8 +39,8 @@
 //!   - The other 6 failures (seeds 2, 4, 8, 9, 16, 19) lie flat against the wrist. So do two
 //!     of the successes. With a flat loop, the crossing is a coin toss.
 //! - The knot determinant, with the ends closed at infinity, is already 3 during some wraps
-//!   (seeds 0, 1, 6, 9, 10), and so is the virtual pull-through. Neither tells a wrap that
-//!   will tie from one that will not.
+//!   (seeds 0, 1, 6, 9, 10); it does not tell a wrap that will tie from one that will not
+//!   (but see the fourth session's predictor below).
 //! - No gain from these:
 //!   - raising the wrapper 4-12 mm over the last 30 % of the turn, with or without the strip
 //!     kept at that height;
@@ -54,10 +54,35 @@
 //!   the free end 10-20 mm away from under the peg, both with the 65 mm thread and with a
 //!   90 mm one.
 //!
-//! The next lever: set the strand order on the jaws on purpose. For example, end the wrap
-//! with the wrapper's strand crossing over the standing part on the wrist side, and check the
-//! order (the axial profile above) before the draw-back. Or lower the loop to the middle of
-//! the jaws, so that it does not jam against the wrist.
+//! What the fourth session found (diagnostics on the branch `knot-instrument-tie-wip`):
+//! - The cause of the coin toss is the piece of thread between the wrapper's grip and the
+//!   peg's grip on the end. The end is held on the jaw axis and the wrapper orbits it, so
+//!   that piece winds round the jaws with the loop (240-360 degrees), slack (its length is
+//!   about 25 mm when the wrapper is 10 mm from the tips), and it lies on the jaws in the
+//!   loop's axial range. Which of the two lies on the wrist side where they cross decides
+//!   the knot: seeds 1 and 2 differ only in that crossing.
+//! - A predictor: the knot determinant of the thread with its end continued back along the
+//!   peg's axis (as the draw-back carries it) is 5 or 7 where the loop closes in 6 of the 7
+//!   seeds that tie this way; 3 where it closes in 9 of the 12 seeds that fail.
+//! - On constructed coils (a helix round the jaws, the end drawn back along the axis), a loop
+//!   ties only if its turns advance from the tips toward the wrist and it has at least 1.25
+//!   turns; the sense of the wrap does not matter.
+//! - Tilt, post height, loop height, strip and pull variants, a longer tail and a capped
+//!   spiral radius do not help (0-5 of 10); the strip and the draw-back do not change the
+//!   outcome, which is set when the loop closes.
+//! - An instrument tie with a handover (the post's jaws empty during the wrap; the wrapper
+//!   then lays the thread across the post's open tips and the post takes the end) gave 3-4
+//!   of 20 (the branch). Its lessons: a loop let go by the wrapper springs off the tips at
+//!   once; the post opening its jaws catches the loop's turns that lie within 5 mm of the
+//!   tips; the end must come from the wrist side down to the tips outside the loop, which
+//!   takes about 10 mm of thread, so the wrap must end far out; and a tail longer than a few
+//!   millimetres beyond the post's grip does not follow through the loop.
+//!
+//! The next lever: keep the end in the peg's jaws (which the handover showed to be the
+//! robust part) but keep the piece between the grips off the jaws: for example, the peg
+//! rolls its jaws with the wrapper's orbit (the LND's roll allows 520 degrees) so that the
+//! piece does not wind, or the wrapper's orbit stays on a sphere round the end so that the
+//! piece stays straight.
 
 use std::f64::consts::{PI, TAU};
 
@@ -83,18 +108,7 @@ pub(crate) fn populate(
     let Some(thread) = &spec.thread else {
         return Err(SceneError::Build("knot_tying needs a thread".into()));
     };
-    let s = &spec.start;
-    let x = uniform(
-        rng,
-        s.center_m[0] - s.half_extents_m[0],
-        s.center_m[0] + s.half_extents_m[0],
-    );
-    let y = uniform(
-        rng,
-        s.center_m[1] - s.half_extents_m[1],
-        s.center_m[1] + s.half_extents_m[1],
-    );
-    let yaw = uniform(rng, s.yaw_rad[0], s.yaw_rad[1]);
+    let (x, y, yaw) = spec.start.sample(rng);
     let z = scene.pad_top_m() + thread.radius_m;
     let u = Vector3::new(yaw.cos(), yaw.sin(), 0.0);
     // The thread comes out of the top of a small mound and falls to the pad.
@@ -562,18 +576,14 @@ impl Expert for KnotTyingExpert {
             Phase::ReachEnd => {
                 if plans.get(peg).idle() {
                     if let Some((grasp, _)) = self.pinch(obs, peg, self.end, None) {
-                        plans
-                            .get_mut(peg)
-                            .move_to(grasp, e.open_jaw_rad, &sp.scaled(0.5));
-                        plans.get_mut(peg).wait(e.pause_s);
+                        plans.get_mut(peg).approach_grasp(grasp, &e, &sp);
                     }
                     self.enter(Phase::DescendEnd, now);
                 }
             }
             Phase::DescendEnd => {
                 if plans.get(peg).idle() {
-                    let p = plans.get(peg).end_pose();
-                    plans.get_mut(peg).move_to(p, e.grip_jaw_rad, &sp);
+                    plans.get_mut(peg).close_jaw(&e, &sp);
                     self.enter(Phase::GripEnd, now);
                 }
             }
@@ -616,18 +626,14 @@ impl Expert for KnotTyingExpert {
             Phase::ReachMiddle => {
                 if plans.get(wrapper).idle() {
                     if let Some((grasp, _)) = self.pinch(obs, wrapper, self.middle, None) {
-                        plans
-                            .get_mut(wrapper)
-                            .move_to(grasp, e.open_jaw_rad, &sp.scaled(0.5));
-                        plans.get_mut(wrapper).wait(e.pause_s);
+                        plans.get_mut(wrapper).approach_grasp(grasp, &e, &sp);
                     }
                     self.enter(Phase::DescendMiddle, now);
                 }
             }
             Phase::DescendMiddle => {
                 if plans.get(wrapper).idle() {
-                    let p = plans.get(wrapper).end_pose();
-                    plans.get_mut(wrapper).move_to(p, e.grip_jaw_rad, &sp);
+                    plans.get_mut(wrapper).close_jaw(&e, &sp);
                     self.enter(Phase::GripMiddle, now);
                 }
             }

@@ -203,6 +203,19 @@ impl ArmPlan {
         self.push(to, jaw_rad, d);
     }
 
+    /// Queues the last stretch of a grasp: to `grasp` at half speed with the jaw open, then a
+    /// pause.
+    pub fn approach_grasp(&mut self, grasp: Pose, expert: &ExpertSpec, speeds: &Speeds) {
+        self.move_to(grasp, expert.open_jaw_rad, &speeds.scaled(0.5));
+        self.wait(expert.pause_s);
+    }
+
+    /// Queues closing the jaw on what lies between it, where the plan ends.
+    pub fn close_jaw(&mut self, expert: &ExpertSpec, speeds: &Speeds) {
+        let at = self.end_pose;
+        self.move_to(at, expert.grip_jaw_rad, speeds);
+    }
+
     /// Queues a pause.
     pub fn wait(&mut self, duration_s: f64) {
         let (to, jaw) = (self.end_pose, self.end_jaw_rad);

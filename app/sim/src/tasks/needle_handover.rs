@@ -25,18 +25,7 @@ pub(crate) fn populate(
     let Some(needle) = &spec.needle else {
         return Err(SceneError::Build("needle_handover needs a needle".into()));
     };
-    let s = &spec.start;
-    let x = uniform(
-        rng,
-        s.center_m[0] - s.half_extents_m[0],
-        s.center_m[0] + s.half_extents_m[0],
-    );
-    let y = uniform(
-        rng,
-        s.center_m[1] - s.half_extents_m[1],
-        s.center_m[1] + s.half_extents_m[1],
-    );
-    let yaw = uniform(rng, s.yaw_rad[0], s.yaw_rad[1]);
+    let (x, y, yaw) = spec.start.sample(rng);
     let z = scene.pad_top_m() + needle.wire_radius_m;
     let workspace_from_needle = pose(
         &Point3::new(x, y, z),
@@ -265,18 +254,14 @@ impl Expert for NeedleHandoverExpert {
             Phase::Reach => {
                 if plans.get(first).idle() {
                     if let Some((grasp, _)) = self.pickup(obs, first) {
-                        plans
-                            .get_mut(first)
-                            .move_to(grasp, e.open_jaw_rad, &sp.scaled(0.5));
-                        plans.get_mut(first).wait(e.pause_s);
+                        plans.get_mut(first).approach_grasp(grasp, &e, &sp);
                     }
                     self.enter(Phase::Descend, now);
                 }
             }
             Phase::Descend => {
                 if plans.get(first).idle() {
-                    let p = plans.get(first).end_pose();
-                    plans.get_mut(first).move_to(p, e.grip_jaw_rad, &sp);
+                    plans.get_mut(first).close_jaw(&e, &sp);
                     self.enter(Phase::Grip, now);
                 }
             }
@@ -322,18 +307,14 @@ impl Expert for NeedleHandoverExpert {
             Phase::Offer => {
                 if plans.get(second).idle() {
                     if let Some((grasp, _)) = self.offer(obs, second) {
-                        plans
-                            .get_mut(second)
-                            .move_to(grasp, e.open_jaw_rad, &sp.scaled(0.5));
-                        plans.get_mut(second).wait(e.pause_s);
+                        plans.get_mut(second).approach_grasp(grasp, &e, &sp);
                     }
                     self.enter(Phase::Insert, now);
                 }
             }
             Phase::Insert => {
                 if plans.get(second).idle() {
-                    let p = plans.get(second).end_pose();
-                    plans.get_mut(second).move_to(p, e.grip_jaw_rad, &sp);
+                    plans.get_mut(second).close_jaw(&e, &sp);
                     self.enter(Phase::Grip2, now);
                 }
             }

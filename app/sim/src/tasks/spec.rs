@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 use srt_core::frames::ArmId;
 
 use super::Task;
+use super::motion::uniform;
 use crate::scene::{Checker, NeedleSpec, SceneError, SceneSpec, ThreadSpec, TissueSpec};
 
 /// Everything that defines one task.
@@ -55,6 +56,24 @@ pub struct StartSpec {
     pub half_extents_m: [f64; 2],
     /// Heading range about workspace z, rad (`[min, max]`).
     pub yaw_rad: [f64; 2],
+}
+
+impl StartSpec {
+    /// A start drawn from the box and the heading range: x, y (m) and yaw (rad), in that
+    /// order of draws.
+    pub fn sample(&self, rng: &mut rand_chacha::ChaCha8Rng) -> (f64, f64, f64) {
+        let x = uniform(
+            rng,
+            self.center_m[0] - self.half_extents_m[0],
+            self.center_m[0] + self.half_extents_m[0],
+        );
+        let y = uniform(
+            rng,
+            self.center_m[1] - self.half_extents_m[1],
+            self.center_m[1] + self.half_extents_m[1],
+        );
+        (x, y, uniform(rng, self.yaw_rad[0], self.yaw_rad[1]))
+    }
 }
 
 /// Thresholds of the success detectors.

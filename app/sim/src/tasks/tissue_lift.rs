@@ -81,18 +81,7 @@ pub(crate) fn populate(
     let Some(tissue) = &spec.tissue else {
         return Err(SceneError::Build("tissue_lift needs a tissue".into()));
     };
-    let s = &spec.start;
-    let x = uniform(
-        rng,
-        s.center_m[0] - s.half_extents_m[0],
-        s.center_m[0] + s.half_extents_m[0],
-    );
-    let y = uniform(
-        rng,
-        s.center_m[1] - s.half_extents_m[1],
-        s.center_m[1] + s.half_extents_m[1],
-    );
-    let yaw = uniform(rng, s.yaw_rad[0], s.yaw_rad[1]);
+    let (x, y, yaw) = spec.start.sample(rng);
     let corner = Point3::new(x, y, scene.pad_top_m() + 0.5 * tissue.thickness_m);
     if let Some(c) = off_pad(tissue, &spec.scene.pad, &corner, yaw) {
         return Err(SceneError::Build(format!(
@@ -274,18 +263,14 @@ impl Expert for TissueLiftExpert {
             Phase::Reach => {
                 if plans.get(arm).idle() {
                     if let Some((grasp, _)) = self.pinch(obs, arm) {
-                        plans
-                            .get_mut(arm)
-                            .move_to(grasp, e.open_jaw_rad, &sp.scaled(0.5));
-                        plans.get_mut(arm).wait(e.pause_s);
+                        plans.get_mut(arm).approach_grasp(grasp, &e, &sp);
                     }
                     self.enter(Phase::Descend, now);
                 }
             }
             Phase::Descend => {
                 if plans.get(arm).idle() {
-                    let p = plans.get(arm).end_pose();
-                    plans.get_mut(arm).move_to(p, e.grip_jaw_rad, &sp);
+                    plans.get_mut(arm).close_jaw(&e, &sp);
                     self.enter(Phase::Grip, now);
                 }
             }
