@@ -12,7 +12,8 @@
 //! Success: the thread's knot determinant (closing its ends at infinity) is at least the
 //! threshold, 3 for a trefoil (an overhand knot).
 //!
-//! Status: below the 90 % bar (9 of 20 seeds, realistic preset).
+//! Status: below the 90 % bar. With the peg's roll (below, fourth session): 12 of 20 seeds
+//! (0-19), 38 of 60 (0-59), realistic preset; without it 9 of 20 and 18 of 60.
 //! - An earlier reading was that the failing seeds never loop round the jaws. The
 //!   measurements below show that every seed does, and that the order of the loop's strands
 //!   decides the outcome.
@@ -78,6 +79,12 @@
 //!   takes about 10 mm of thread, so the wrap must end far out; and a tail longer than a few
 //!   millimetres beyond the post's grip does not follow through the loop.
 //!
+//! - What helped: the peg rolling its jaws about their axis during the wrap, against the
+//!   wrap, by 0.25 rad per radian of the wrapper's orbit (about 110 degrees in all): 38 of 60
+//!   seeds against 18 of 60. The optimum is sharp (0.2: 15 of 40; 0.3: 24 of 40; 0.5: 10 of
+//!   20; rolling with the wrap: 2-4 of 20), and with the roll, changing the turns, tilt, end
+//!   radius or post offset loses again. It is not understood why.
+//!
 //! The next lever: keep the end in the peg's jaws (which the handover showed to be the
 //! robust part) but keep the piece between the grips off the jaws: for example, the peg
 //! rolls its jaws with the wrapper's orbit (the LND's roll allows 520 degrees) so that the
@@ -86,7 +93,7 @@
 
 use std::f64::consts::{PI, TAU};
 
-use nalgebra::{Point3, Vector2, Vector3};
+use nalgebra::{Point3, Unit, UnitQuaternion, Vector2, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use srt_core::frames::{ArmId, ArmTarget, Bimanual, Pose};
@@ -249,6 +256,13 @@ const SPIRAL_START_RAD: f64 = -0.6;
 /// Tilt of the peg's jaws from straight down, toward the heading (away from the anchor), rad:
 /// the thread from the anchor then pulls the loop up the jaws, not off their tips.
 const PEG_TILT_RAD: f64 = 0.8;
+
+/// How far the peg rolls its jaws about their axis per radian the wrapper goes round, rad
+/// (negative: against the wrap). Measured, not derived: on seeds 0-59 (realistic preset) a
+/// roll of -0.25 ties 38 of 60, no roll 18 of 60; -0.2 and -0.35 tie far fewer (see the
+/// module docs). The roll changes how the piece of thread between the grips winds with the
+/// loop, which is what decides a tie.
+const PEG_ROLL_PER_RAD: f64 = -0.25;
 
 /// How far the peg draws back along its jaws out of the loop, m.
 const RETRACT_M: f64 = 0.02;
@@ -693,9 +707,29 @@ impl Expert for KnotTyingExpert {
                     ];
                     plans = self.plans.take().unwrap_or_else(|| plans_from(obs));
                     if !path.is_empty() {
+                        // The peg rolls its jaws about their axis as the wrapper goes round,
+                        // against the wrap, in step with it (both paths by waypoint).
+                        let duration_s =
+                            plans.get(wrapper).path_length_m(&path) / (0.6 * sp.linear_m_s);
+                        let q = plans.get(peg).end_pose();
+                        let axis = Unit::new_normalize(-self.jaw_axis() * self.sense);
+                        let theta0 = spiral.first().map_or(0.0, |s| s.0);
+                        let rolled: Vec<Pose> = spiral
+                            .iter()
+                            .map(|(t, _, _)| {
+                                let roll = UnitQuaternion::from_axis_angle(
+                                    &axis,
+                                    PEG_ROLL_PER_RAD * (t - theta0),
+                                );
+                                Pose::from_parts(q.translation, roll * q.rotation)
+                            })
+                            .collect();
                         plans
                             .get_mut(wrapper)
-                            .follow(&path, e.grip_jaw_rad, &sp.scaled(0.6));
+                            .follow_in_step(&path, e.grip_jaw_rad, duration_s);
+                        plans
+                            .get_mut(peg)
+                            .follow_in_step(&rolled, e.grip_jaw_rad, duration_s);
                     }
                     plans
                         .get_mut(wrapper)
