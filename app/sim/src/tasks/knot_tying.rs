@@ -83,7 +83,9 @@
 //!   wrap, by 0.25 rad per radian of the wrapper's orbit (about 110 degrees in all): 38 of 60
 //!   seeds against 18 of 60. The optimum is sharp (0.2: 15 of 40; 0.3: 24 of 40; 0.5: 10 of
 //!   20; rolling with the wrap: 2-4 of 20), and with the roll, changing the turns, tilt, end
-//!   radius or post offset loses again. It is not understood why.
+//!   radius or post offset loses again. It is not understood why. Rolling after the wrap,
+//!   in steps, until the determinant with the end continued along the axis reaches 3 (or 5)
+//!   ties 25 (20) of 40: no better.
 //!
 //! The next lever: keep the end in the peg's jaws (which the handover showed to be the
 //! robust part) but keep the piece between the grips off the jaws: for example, the peg
