@@ -85,7 +85,8 @@
 //!   20; rolling with the wrap: 2-4 of 20), and with the roll, changing the turns, tilt, end
 //!   radius or post offset loses again. It is not understood why. Rolling after the wrap,
 //!   in steps, until the determinant with the end continued along the axis reaches 3 (or 5)
-//!   ties 25 (20) of 40: no better.
+//!   ties 25 (20) of 40: no better; nor does an extra roll after the wrap (0.5-2 rad either
+//!   way: 5-18 of 40). With the uncalibrated preset the roll ties 11 of 20.
 //!
 //! The next lever: keep the end in the peg's jaws (which the handover showed to be the
 //! robust part) but keep the piece between the grips off the jaws: for example, the peg
