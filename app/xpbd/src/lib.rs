@@ -13,6 +13,8 @@
 //! use `f64` throughout, no threads and no hash maps, so a step is bit-for-bit repeatable.
 //! Units are SI: metres, seconds, kilograms, newtons.
 
+#[macro_use]
+mod body;
 pub mod attach;
 pub mod collide;
 mod error;

@@ -341,51 +341,7 @@ impl TissuePad {
         self.p.anchors.get(particle).is_some_and(Option::is_some)
     }
 
-    /// Pins `particle` to the kinematic point `world`, or frees it with `None`.
-    pub fn set_anchor(
-        &mut self,
-        particle: usize,
-        world: Option<Point3<f64>>,
-    ) -> Result<(), XpbdError> {
-        self.p.set_anchor(particle, world)
-    }
-
-    /// Grasps `particle`: a stiff attachment pulls it to `world_target` by the end of the next
-    /// step. Replaces an attachment with the same id.
-    pub fn attach(
-        &mut self,
-        id: AttachmentId,
-        particle: usize,
-        world_target: Point3<f64>,
-    ) -> Result<(), XpbdError> {
-        self.p.check_index(particle)?;
-        let now = self.p.x[particle];
-        self.p.attachments.attach(id, particle, now, world_target)
-    }
-
-    /// Moves attachment `id`'s target; the particle follows over the next step.
-    pub fn move_attachment(
-        &mut self,
-        id: AttachmentId,
-        world_target: Point3<f64>,
-    ) -> Result<(), XpbdError> {
-        self.p.attachments.move_to(id, world_target)
-    }
-
-    /// Releases attachment `id`; returns whether there was one.
-    pub fn detach(&mut self, id: AttachmentId) -> bool {
-        self.p.attachments.detach(id)
-    }
-
-    /// The particle and target of attachment `id`.
-    pub fn attachment(&self, id: AttachmentId) -> Option<(usize, Point3<f64>)> {
-        self.p.attachments.get(id)
-    }
-
-    /// The particle nearest `p` and its distance, m.
-    pub fn nearest_particle(&self, p: Point3<f64>) -> (usize, f64) {
-        self.p.nearest(&p)
-    }
+    particle_body_methods!();
 }
 
 #[cfg(test)]
