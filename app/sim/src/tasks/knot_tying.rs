@@ -4,7 +4,8 @@
 //! thread from the anchor pulls a loop up the jaws, not off their tips). The other (the
 //! wrapper) grips the thread part way along and winds it round the peg's jaws on a spiral
 //! that keeps the thread from the anchor just straight (a loop that climbs toward the
-//! wrapper's grip), then pulls the loop along the jaws toward their tips; the peg draws back
+//! wrapper's grip), while the peg rolls its jaws a little against the wrap; then it pulls the
+//! loop along the jaws toward their tips; the peg draws back
 //! along its jaws out of the loop, carrying the end through it, and pulls the end away: an
 //! overhand knot. (Passing the end through a loop that climbs from the standing part toward
 //! the grip gives a trefoil; checked on constructed polylines while designing.)
