@@ -93,7 +93,8 @@
 //! robust part) but keep the piece between the grips off the jaws: for example, the peg
 //! rolls its jaws with the wrapper's orbit (the LND's roll allows 520 degrees) so that the
 //! piece does not wind, or the wrapper's orbit stays on a sphere round the end so that the
-//! piece stays straight.
+//! piece stays straight (a crude first try, raising the wrapper toward the wrist where the
+//! piece would go more than 6-9 mm slack, tied 15-18 of 40 with the roll).
 
 use std::f64::consts::{PI, TAU};
 
