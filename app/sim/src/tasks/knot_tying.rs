@@ -89,12 +89,13 @@
 //!   ties 25 (20) of 40: no better; nor does an extra roll after the wrap (0.5-2 rad either
 //!   way: 5-18 of 40). With the uncalibrated preset the roll ties 11 of 20.
 //!
-//! The next lever: keep the end in the peg's jaws (which the handover showed to be the
-//! robust part) but keep the piece between the grips off the jaws: for example, the peg
-//! rolls its jaws with the wrapper's orbit (the LND's roll allows 520 degrees) so that the
-//! piece does not wind, or the wrapper's orbit stays on a sphere round the end so that the
-//! piece stays straight (a crude first try, raising the wrapper toward the wrist where the
-//! piece would go more than 6-9 mm slack, tied 15-18 of 40 with the roll).
+//! The next lever: keep the end in the peg's jaws during the wrap (without the wrapper's
+//! tension the loop springs off, and bringing the end to the tips later costs thread), but
+//! control the piece between the grips. Rolling with the wrap, so that the piece does not
+//! wind, lost (2-4 of 20: the roll lags and jumps); a crude sphere orbit (the wrapper raised
+//! toward the wrist where the piece would go more than 6-9 mm slack) tied 15-18 of 40. Still
+//! open: find why the roll against the wrap helps and set it from the piece's measured
+//! winding, or use the predictor above to redo a wrap that will not tie.
 
 use std::f64::consts::{PI, TAU};
 
