@@ -107,7 +107,8 @@ use srt_xpbd::knot_report;
 
 use super::motion::{ArmPlan, Speeds, downward, jitter, pinch_rotation, pose, uniform};
 use super::{
-    Expert, ExpertObservation, SuccessReport, TaskSpec, other_arm, plan_targets, plans_from,
+    Expert, ExpertObservation, SuccessReport, TaskSpec, after_miss, other_arm, plan_targets,
+    plans_from,
 };
 use crate::scene::{ObjectKind, Scene, SceneError};
 
@@ -609,12 +610,7 @@ impl Expert for KnotTyingExpert {
             }
             Phase::GripEnd => {
                 if obs.scene.held_by(peg) == Some(ObjectKind::Thread) && plans.get(peg).idle() {
-                    let p = plans.get(peg).end_pose();
-                    let up = pose(
-                        &Point3::from(p.translation.vector + Vector3::z() * 0.012),
-                        p.rotation,
-                    );
-                    plans.get_mut(peg).move_to(up, e.grip_jaw_rad, &sp);
+                    plans.get_mut(peg).rise(0.012, e.grip_jaw_rad, &sp);
                     let post = self.post_pose(obs, peg);
                     plans
                         .get_mut(peg)
@@ -623,16 +619,8 @@ impl Expert for KnotTyingExpert {
                     self.enter(Phase::Post, now);
                 } else if plans.get(peg).idle() && elapsed > e.grasp_timeout_s {
                     self.attempts += 1;
-                    let p = plans.get(peg).end_pose();
-                    plans.get_mut(peg).move_to(p, e.open_jaw_rad, &sp);
-                    self.enter(
-                        if self.attempts > 3 {
-                            Phase::Done
-                        } else {
-                            Phase::ReachEnd
-                        },
-                        now,
-                    );
+                    plans.get_mut(peg).open_jaw(&e, &sp);
+                    self.enter(after_miss(self.attempts, Phase::ReachEnd, Phase::Done), now);
                 }
             }
             Phase::Post => {
@@ -661,12 +649,7 @@ impl Expert for KnotTyingExpert {
                 if obs.scene.held_by(wrapper) == Some(ObjectKind::Thread)
                     && plans.get(wrapper).idle()
                 {
-                    let p = plans.get(wrapper).end_pose();
-                    let up = pose(
-                        &Point3::from(p.translation.vector + Vector3::z() * 0.012),
-                        p.rotation,
-                    );
-                    plans.get_mut(wrapper).move_to(up, e.grip_jaw_rad, &sp);
+                    plans.get_mut(wrapper).rise(0.012, e.grip_jaw_rad, &sp);
                     self.plans = Some(plans);
                     let start = self
                         .spiral(obs, SPIRAL_START_RAD)
@@ -681,14 +664,9 @@ impl Expert for KnotTyingExpert {
                     self.enter(Phase::Lift, now);
                 } else if plans.get(wrapper).idle() && elapsed > e.grasp_timeout_s {
                     self.attempts += 1;
-                    let p = plans.get(wrapper).end_pose();
-                    plans.get_mut(wrapper).move_to(p, e.open_jaw_rad, &sp);
+                    plans.get_mut(wrapper).open_jaw(&e, &sp);
                     self.enter(
-                        if self.attempts > 3 {
-                            Phase::Done
-                        } else {
-                            Phase::ReachMiddle
-                        },
+                        after_miss(self.attempts, Phase::ReachMiddle, Phase::Done),
                         now,
                     );
                 }

@@ -208,6 +208,19 @@ pub fn plans_from(obs: &ExpertObservation<'_>) -> Bimanual<ArmPlan> {
         .map(|_, arm| ArmPlan::new(obs.workspace_from_tool(arm), *obs.true_jaw_rad.get(arm)))
 }
 
+/// Missed grasps an expert retries before it gives up.
+const MAX_GRASP_ATTEMPTS: u32 = 3;
+
+/// The phase after a missed grasp, the `attempts`-th: `retry` while attempts are left, else
+/// `give_up`.
+pub(crate) fn after_miss<P>(attempts: u32, retry: P, give_up: P) -> P {
+    if attempts > MAX_GRASP_ATTEMPTS {
+        give_up
+    } else {
+        retry
+    }
+}
+
 /// An expert that holds both tools where they are (for testing that detectors are honest).
 #[derive(Debug, Clone)]
 pub struct HoldStill {

@@ -216,6 +216,23 @@ impl ArmPlan {
         self.move_to(at, expert.grip_jaw_rad, speeds);
     }
 
+    /// Queues opening the jaw where the plan ends (letting go, or backing off a miss).
+    pub fn open_jaw(&mut self, expert: &ExpertSpec, speeds: &Speeds) {
+        let at = self.end_pose;
+        self.move_to(at, expert.open_jaw_rad, speeds);
+    }
+
+    /// Queues a straight rise of `height_m` from where the plan ends, the jaw going to
+    /// `jaw_rad`.
+    pub fn rise(&mut self, height_m: f64, jaw_rad: f64, speeds: &Speeds) {
+        let at = self.end_pose;
+        let up = pose(
+            &Point3::from(at.translation.vector + Vector3::z() * height_m),
+            at.rotation,
+        );
+        self.move_to(up, jaw_rad, speeds);
+    }
+
     /// Queues a pause.
     pub fn wait(&mut self, duration_s: f64) {
         let (to, jaw) = (self.end_pose, self.end_jaw_rad);

@@ -11,7 +11,8 @@ use srt_core::frames::{ArmId, ArmTarget, Bimanual, Pose};
 
 use super::motion::{ArmPlan, Speeds, downward, jitter, pinch_rotation, pose, uniform};
 use super::{
-    Expert, ExpertObservation, SuccessReport, TaskSpec, other_arm, plan_targets, plans_from,
+    Expert, ExpertObservation, SuccessReport, TaskSpec, after_miss, other_arm, plan_targets,
+    plans_from,
 };
 use crate::scene::{ObjectKind, Scene, SceneError};
 
@@ -278,22 +279,12 @@ impl Expert for NeedleHandoverExpert {
                 } else if plans.get(first).idle() && elapsed > e.grasp_timeout_s {
                     // Missed: open, back up and try again from the needle's new pose.
                     self.attempts += 1;
-                    let p = plans.get(first).end_pose();
-                    let back = pose(
-                        &Point3::from(p.translation.vector + Vector3::z() * self.choices.hover_m),
-                        p.rotation,
-                    );
-                    plans.get_mut(first).move_to(p, e.open_jaw_rad, &sp);
-                    plans.get_mut(first).move_to(back, e.open_jaw_rad, &sp);
+                    plans.get_mut(first).open_jaw(&e, &sp);
+                    plans
+                        .get_mut(first)
+                        .rise(self.choices.hover_m, e.open_jaw_rad, &sp);
                     self.choices.tip_inset_m = uniform(&mut self.rng, 0.0006, 0.0009);
-                    self.enter(
-                        if self.attempts > 3 {
-                            Phase::Done
-                        } else {
-                            Phase::Reach
-                        },
-                        now,
-                    );
+                    self.enter(after_miss(self.attempts, Phase::Reach, Phase::Done), now);
                 }
             }
             Phase::Lift => {
@@ -323,25 +314,16 @@ impl Expert for NeedleHandoverExpert {
                 {
                     plans.get_mut(first).wait(e.pause_s);
                     if self.release {
-                        let p = plans.get(first).end_pose();
-                        plans.get_mut(first).move_to(p, e.open_jaw_rad, &sp);
+                        plans.get_mut(first).open_jaw(&e, &sp);
                     }
                     self.enter(Phase::Release, now);
                 } else if plans.get(second).idle() && elapsed > e.grasp_timeout_s {
                     self.attempts += 1;
                     if let Some((_, standoff)) = self.offer(obs, second) {
-                        let p = plans.get(second).end_pose();
-                        plans.get_mut(second).move_to(p, e.open_jaw_rad, &sp);
+                        plans.get_mut(second).open_jaw(&e, &sp);
                         plans.get_mut(second).move_to(standoff, e.open_jaw_rad, &sp);
                     }
-                    self.enter(
-                        if self.attempts > 3 {
-                            Phase::Done
-                        } else {
-                            Phase::Offer
-                        },
-                        now,
-                    );
+                    self.enter(after_miss(self.attempts, Phase::Offer, Phase::Done), now);
                 }
             }
             Phase::Release => {

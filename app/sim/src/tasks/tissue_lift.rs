@@ -10,7 +10,9 @@ use rand_chacha::ChaCha8Rng;
 use srt_core::frames::{ArmId, ArmTarget, Bimanual, Pose};
 
 use super::motion::{ArmPlan, Speeds, downward, jitter, pinch_rotation, pose, uniform};
-use super::{Expert, ExpertObservation, SuccessReport, TaskSpec, plan_targets, plans_from};
+use super::{
+    Expert, ExpertObservation, SuccessReport, TaskSpec, after_miss, plan_targets, plans_from,
+};
 use crate::scene::{ObjectKind, PadSpec, Scene, SceneError, TissueSpec};
 
 /// Checks that every start the spec allows keeps the flap on the pad (the corners of the
@@ -294,22 +296,10 @@ impl Expert for TissueLiftExpert {
                     self.enter(Phase::Lift, now);
                 } else if plans.get(arm).idle() && elapsed > e.grasp_timeout_s {
                     self.attempts += 1;
-                    let p = plans.get(arm).end_pose();
-                    let back = pose(
-                        &Point3::from(p.translation.vector + Vector3::z() * self.hover_m),
-                        p.rotation,
-                    );
-                    plans.get_mut(arm).move_to(p, e.open_jaw_rad, &sp);
-                    plans.get_mut(arm).move_to(back, e.open_jaw_rad, &sp);
+                    plans.get_mut(arm).open_jaw(&e, &sp);
+                    plans.get_mut(arm).rise(self.hover_m, e.open_jaw_rad, &sp);
                     self.inset_m = uniform(&mut self.rng, 0.0, 0.001);
-                    self.enter(
-                        if self.attempts > 3 {
-                            Phase::Done
-                        } else {
-                            Phase::Reach
-                        },
-                        now,
-                    );
+                    self.enter(after_miss(self.attempts, Phase::Reach, Phase::Done), now);
                 }
             }
             Phase::Lift => {
