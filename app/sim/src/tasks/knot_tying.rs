@@ -693,8 +693,11 @@ impl Expert for KnotTyingExpert {
                     if !path.is_empty() {
                         // The peg rolls its jaws about their axis as the wrapper goes round,
                         // against the wrap, in step with it (both paths by waypoint).
-                        let duration_s =
-                            plans.get(wrapper).path_length_m(&path) / (0.6 * sp.linear_m_s);
+                        let duration_s = plans.get(wrapper).path_duration_s(
+                            &path,
+                            e.grip_jaw_rad,
+                            &sp.scaled(0.6),
+                        );
                         let q = plans.get(peg).end_pose();
                         let axis = Unit::new_normalize(-self.jaw_axis() * self.sense);
                         let theta0 = spiral.first().map_or(0.0, |s| s.0);

@@ -145,18 +145,7 @@ impl ArmPlan {
         let Some((last, via)) = path.split_last() else {
             return;
         };
-        let mut length = 0.0;
-        let mut turn: f64 = 0.0;
-        let mut prev = self.end_pose;
-        for p in path {
-            length += (p.translation.vector - prev.translation.vector).norm();
-            turn += prev.rotation.angle_to(&p.rotation);
-            prev = *p;
-        }
-        let duration = (length / speeds.linear_m_s)
-            .max(turn / speeds.angular_rad_s)
-            .max((jaw_rad - self.end_jaw_rad).abs() / speeds.jaw_rad_s)
-            .max(speeds.min_duration_s);
+        let duration = self.path_duration_s(path, jaw_rad, speeds);
         self.queue.push_back(Move {
             to: *last,
             via: via.to_vec(),
@@ -166,6 +155,22 @@ impl ArmPlan {
         });
         self.end_pose = *last;
         self.end_jaw_rad = jaw_rad;
+    }
+
+    /// How long [`ArmPlan::follow`] takes over `path` from where the plan ends, s.
+    pub fn path_duration_s(&self, path: &[Pose], jaw_rad: f64, speeds: &Speeds) -> f64 {
+        let mut length = 0.0;
+        let mut turn: f64 = 0.0;
+        let mut prev = self.end_pose;
+        for p in path {
+            length += (p.translation.vector - prev.translation.vector).norm();
+            turn += prev.rotation.angle_to(&p.rotation);
+            prev = *p;
+        }
+        (length / speeds.linear_m_s)
+            .max(turn / speeds.angular_rad_s)
+            .max((jaw_rad - self.end_jaw_rad).abs() / speeds.jaw_rad_s)
+            .max(speeds.min_duration_s)
     }
 
     /// Queues a move through `path` lasting `duration_s`, each waypoint taking an equal share
@@ -184,17 +189,6 @@ impl ArmPlan {
         });
         self.end_pose = *last;
         self.end_jaw_rad = jaw_rad;
-    }
-
-    /// The length of a path from where the plan ends, m.
-    pub fn path_length_m(&self, path: &[Pose]) -> f64 {
-        let mut length = 0.0;
-        let mut prev = self.end_pose;
-        for p in path {
-            length += (p.translation.vector - prev.translation.vector).norm();
-            prev = *p;
-        }
-        length
     }
 
     /// Queues a move whose duration follows from the distances and `speeds`.
