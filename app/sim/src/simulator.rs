@@ -26,8 +26,10 @@ pub enum SimulatorError {
     Scene(#[from] SceneError),
 }
 
-/// The robot and the scene, stepped together at the robot's fixed step.
-#[derive(Debug)]
+/// The robot and the scene, stepped together at the robot's fixed step. A clone steps exactly
+/// as the original would (the stepping is deterministic), which is what lets an expert
+/// rehearse a move before making it.
+#[derive(Debug, Clone)]
 pub struct Simulator {
     robot: SimRobot,
     scene: Scene,
@@ -134,6 +136,7 @@ impl Simulator {
             true_jaw_rad: Bimanual::new(ArmId::Psm1, ArmId::Psm2).map(|_, a| r.true_jaw_rad(a)),
             camera_from_workspace: self.camera_from_workspace(),
             scene: &self.scene,
+            simulator: Some(self),
         }
     }
 

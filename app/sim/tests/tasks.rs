@@ -103,16 +103,15 @@ fn tissue_lift_expert_succeeds_on_randomized_starts() {
 #[test]
 fn experts_succeed_with_an_uncalibrated_robot() {
     let n = (seeds() / 2).max(4);
-    for task in [Task::NeedleHandover, Task::TissueLift] {
+    for task in Task::ALL {
         let rate = success_rate(task, ErrorPreset::Uncalibrated, 100, n);
         assert!(rate >= 0.9, "{task}: success rate {rate}");
     }
 }
 
-/// The knot expert does not reach the 90 % bar yet (see the crate's report); this measures it.
+/// The knot expert rehearses its wrap on a copy of the simulator and makes one that ties.
 #[test]
-#[ignore = "knot tying expert is below 90 %; run to measure its rate"]
-fn knot_tying_expert_rate() {
+fn knot_tying_expert_succeeds_on_randomized_starts() {
     let rate = success_rate(Task::KnotTying, ErrorPreset::Realistic, 0, seeds());
     assert!(rate >= 0.9, "success rate {rate}");
 }

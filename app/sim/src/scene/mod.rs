@@ -271,6 +271,44 @@ pub struct Scene {
     events: Vec<GraspEvent>,
 }
 
+/// A copy of the whole physical state, so that a move can be rehearsed on it (see
+/// [`crate::tasks::ExpertObservation::simulator`]). Rapier's pipelines hold only per-step
+/// scratch space and are made afresh; everything that carries state across steps (bodies,
+/// colliders, joints, islands, broad and narrow phase with their contact caches) is cloned, so
+/// the copy steps exactly as the original would.
+impl Clone for Scene {
+    fn clone(&self) -> Scene {
+        let w = &self.world;
+        let world = PhysicsWorld {
+            gravity: w.gravity,
+            integration_parameters: w.integration_parameters,
+            islands: w.islands.clone(),
+            broad_phase: w.broad_phase.clone(),
+            narrow_phase: w.narrow_phase.clone(),
+            bodies: w.bodies.clone(),
+            colliders: w.colliders.clone(),
+            impulse_joints: w.impulse_joints.clone(),
+            multibody_joints: w.multibody_joints.clone(),
+            soft_bodies: w.soft_bodies.clone(),
+            ccd_solver: w.ccd_solver.clone(),
+            ..PhysicsWorld::default()
+        };
+        Scene {
+            spec: self.spec.clone(),
+            geometry: self.geometry.clone(),
+            world,
+            arms: self.arms.clone(),
+            needle: self.needle.clone(),
+            tissue: self.tissue.clone(),
+            thread: self.thread.clone(),
+            time_s: self.time_s,
+            deformable_elapsed_s: self.deformable_elapsed_s,
+            problem: self.problem.clone(),
+            events: self.events.clone(),
+        }
+    }
+}
+
 impl std::fmt::Debug for Scene {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Scene")

@@ -5,97 +5,46 @@
 //! wrapper) grips the thread part way along and winds it round the peg's jaws on a spiral
 //! that keeps the thread from the anchor just straight (a loop that climbs toward the
 //! wrapper's grip), while the peg rolls its jaws a little against the wrap; then it pulls the
-//! loop along the jaws toward their tips; the peg draws back
-//! along its jaws out of the loop, carrying the end through it, and pulls the end away: an
-//! overhand knot. (Passing the end through a loop that climbs from the standing part toward
+//! loop along the jaws toward their tips; the peg draws back along its jaws out of the loop,
+//! carrying the end through it, and pulls the end away: an overhand knot. (Passing the end through a loop that climbs from the standing part toward
 //! the grip gives a trefoil; checked on constructed polylines while designing.)
 //!
 //! Success: the thread's knot determinant (closing its ends at infinity) is at least the
 //! threshold, 3 for a trefoil (an overhand knot).
 //!
-//! Status: below the 90 % bar. With the peg's roll (below, fourth session): 12 of 20 seeds
-//! (0-19), 38 of 60 (0-59), realistic preset; without it 9 of 20 and 18 of 60.
-//! - An earlier reading was that the failing seeds never loop round the jaws. The
-//!   measurements below show that every seed does, and that the order of the loop's strands
-//!   decides the outcome.
-//! - The pull after the draw-back changes nothing: no pull, or a pull the other way, ties the
-//!   same seeds.
-//! - Also tried in the second session, without gain:
-//!   - tilt 0.6-1.0 rad;
-//!   - draw-back 15-30 mm;
-//!   - ±0.1-0.2 turns;
-//!   - spiral start at 0 or -1 rad;
-//!   - ±2 mm of slack.
+//! Before it wraps, the expert rehearses: it runs the rest of the demonstration on a copy of
+//! the simulator (which steps exactly as the original, see [`super::rehearse`]) with each
+//! wrap of [`WRAPS`] in turn (the peg's roll and the loop's height), and makes the first one
+//! that ties. Which wrap ties differs from start to start, and nothing measured so far tells
+//! beforehand (below). Without a simulator to rehearse on, it makes [`DRAWN_WRAP`].
 //!
-//! What the third session measured (diagnostics: the thread's winding round the peg's jaw
-//! axis, and the axial position along the jaws of every thread particle within 4 mm of that
-//! axis, at the end of the wrap):
-//! - Every seed wraps: winding 1.4-1.6 turns. Because the jaws tilt away from the anchor and
-//!   the anchor lies about 5 mm above the hinge along the jaw axis, the thread from the anchor
-//!   pulls the loop up against the wrist (axial 0-2 mm of the 9 mm jaws).
-//! - What decides the outcome is the order of the loop's two strands along the jaws.
-//!   - In all 9 successes, the strand to the wrapper ends at the hinge or above it (axial
-//!     0 or -1 mm). Most dip a little first (axial 1, 2, 3, 3, 2, 1, 0).
-//!   - In 5 of the 11 failures (seeds 0, 6, 10, 11, 12), it runs down to the tips instead
-//!     (axial 0 … 7).
-//!   - The other 6 failures (seeds 2, 4, 8, 9, 16, 19) lie flat against the wrist. So do two
-//!     of the successes. With a flat loop, the crossing is a coin toss.
-//! - The knot determinant, with the ends closed at infinity, is already 3 during some wraps
-//!   (seeds 0, 1, 6, 9, 10); it does not tell a wrap that will tie from one that will not
-//!   (but see the fourth session's predictor below).
-//! - No gain from these:
-//!   - raising the wrapper 4-12 mm over the last 30 % of the turn, with or without the strip
-//!     kept at that height;
-//!   - a strip that pulls outward, not down;
-//!   - 1.5 or 2 turns;
-//!   - the opposite sense (4 of 20);
-//!   - the wrapper letting go before the pull (4 of 20);
-//!   - 32 rope substeps (the grasps then fail).
-//! - Also tried: the surgeon's instrument tie, in which the peg's jaws stay empty during the
-//!   wrap and then reach the end through the loop. Lifting the thread and wrapping it drags
-//!   the free end 10-20 mm away from under the peg, both with the 65 mm thread and with a
-//!   90 mm one.
+//! Success rates (realistic preset): with rehearsal 60 of seeds 0-59 (the list was chosen on
+//! seeds 0-19; 40 of 40 on 20-59), 10 of 10 uncalibrated; without it 12 of 20, 38 of 60.
 //!
-//! What the fourth session found (diagnostics on the branch `knot-instrument-tie-wip`):
-//! - The cause of the coin toss is the piece of thread between the wrapper's grip and the
-//!   peg's grip on the end. The end is held on the jaw axis and the wrapper orbits it, so
-//!   that piece winds round the jaws with the loop (240-360 degrees), slack (its length is
-//!   about 25 mm when the wrapper is 10 mm from the tips), and it lies on the jaws in the
-//!   loop's axial range. Which of the two lies on the wrist side where they cross decides
-//!   the knot: seeds 1 and 2 differ only in that crossing.
-//! - A predictor: the knot determinant of the thread with its end continued back along the
-//!   peg's axis (as the draw-back carries it) is 5 or 7 where the loop closes in 6 of the 7
-//!   seeds that tie this way; 3 where it closes in 9 of the 12 seeds that fail.
+//! Why a wrap ties or not (measured over the second to fifth sessions; diagnostics on the
+//! branch `knot-instrument-tie-wip`):
+//! - Every wrap loops the thread round the jaws (1.4-1.6 turns). What decides the knot is the
+//!   piece of thread between the wrapper's grip and the peg's grip on the end: the end is held
+//!   on the jaw axis and the wrapper orbits it, so that piece winds round the jaws with the
+//!   loop (240-360 degrees), slack, in the loop's stretch of the jaws. Which of the two lies on
+//!   the wrist side where they cross decides the knot; seeds 1 and 2 differ only in that.
+//! - The outcome is set when the loop closes: the strip, the draw-back and the pull do not
+//!   change it. The knot determinant with the end continued back along the peg's axis, read
+//!   at the end of the wrap (seeds 0-39, one wrap each), is 3 or more in 18 seeds, 16 of
+//!   which tie, and 1 in 21, 7 of which tie too: a hint, not a predictor.
 //! - On constructed coils (a helix round the jaws, the end drawn back along the axis), a loop
 //!   ties only if its turns advance from the tips toward the wrist and it has at least 1.25
 //!   turns; the sense of the wrap does not matter.
-//! - Tilt, post height, loop height, strip and pull variants, a longer tail and a capped
-//!   spiral radius do not help (0-5 of 10); the strip and the draw-back do not change the
-//!   outcome, which is set when the loop closes.
-//! - An instrument tie with a handover (the post's jaws empty during the wrap; the wrapper
-//!   then lays the thread across the post's open tips and the post takes the end) gave 3-4
-//!   of 20 (the branch). Its lessons: a loop let go by the wrapper springs off the tips at
-//!   once; the post opening its jaws catches the loop's turns that lie within 5 mm of the
-//!   tips; the end must come from the wrist side down to the tips outside the loop, which
-//!   takes about 10 mm of thread, so the wrap must end far out; and a tail longer than a few
-//!   millimetres beyond the post's grip does not follow through the loop.
-//!
-//! - What helped: the peg rolling its jaws about their axis during the wrap, against the
-//!   wrap, by 0.25 rad per radian of the wrapper's orbit (about 110 degrees in all): 38 of 60
-//!   seeds against 18 of 60. The optimum is sharp (0.2: 15 of 40; 0.3: 24 of 40; 0.5: 10 of
-//!   20; rolling with the wrap: 2-4 of 20), and with the roll, changing the turns, tilt, end
-//!   radius or post offset loses again. It is not understood why. Rolling after the wrap,
-//!   in steps, until the determinant with the end continued along the axis reaches 3 (or 5)
-//!   ties 25 (20) of 40: no better; nor does an extra roll after the wrap (0.5-2 rad either
-//!   way: 5-18 of 40). With the uncalibrated preset the roll ties 11 of 20.
-//!
-//! The next lever: keep the end in the peg's jaws during the wrap (without the wrapper's
-//! tension the loop springs off, and bringing the end to the tips later costs thread), but
-//! control the piece between the grips. Rolling with the wrap, so that the piece does not
-//! wind, lost (2-4 of 20: the roll lags and jumps); a crude sphere orbit (the wrapper raised
-//! toward the wrist where the piece would go more than 6-9 mm slack) tied 15-18 of 40. Still
-//! open: find why the roll against the wrap helps and set it from the piece's measured
-//! winding, or use the predictor above to redo a wrap that will not tie.
+//! - The peg rolling its jaws against the wrap, 0.25 rad per radian of the orbit, ties 38 of
+//!   60 against 18 of 60 without; the optimum is sharp and not understood. Raising the loop
+//!   1 mm ties 14 of 20 against 12 of 20. The other single changes tried lost or did not
+//!   help: tilt 0.6-1.0 rad, draw-back 15-30 mm, ±0.1-0.2 turns, other spiral starts, ±2 mm
+//!   of slack, a larger end radius (3-9 mm more, with the grip moved to match), a sphere-like
+//!   orbit, rolls after the wrap, a deeper grip of the end, the opposite sense, 32 rope
+//!   substeps, redoing the wrap after a failed pull (1 of 8 rescued).
+//! - An instrument tie with a handover (the peg's jaws empty during the wrap, then taking the
+//!   end from the wrapper) tied 3-4 of 20: a loop let go springs off the tips, and bringing
+//!   the end to the tips from the wrist side costs about 10 mm of thread.
 
 use std::f64::consts::{PI, TAU};
 
@@ -108,7 +57,7 @@ use srt_xpbd::knot_report;
 use super::motion::{ArmPlan, Speeds, downward, jitter, pinch_rotation, pose, uniform};
 use super::{
     Expert, ExpertObservation, SuccessReport, TaskSpec, after_miss, other_arm, plan_targets,
-    plans_from,
+    plans_from, rehearse,
 };
 use crate::scene::{ObjectKind, Scene, SceneError};
 
@@ -264,12 +213,46 @@ const SPIRAL_START_RAD: f64 = -0.6;
 /// the thread from the anchor then pulls the loop up the jaws, not off their tips.
 const PEG_TILT_RAD: f64 = 0.8;
 
-/// How far the peg rolls its jaws about their axis per radian the wrapper goes round, rad
-/// (negative: against the wrap). Measured, not derived: on seeds 0-59 (realistic preset) a
-/// roll of -0.25 ties 38 of 60, no roll 18 of 60; -0.2 and -0.35 tie far fewer (see the
-/// module docs). The roll changes how the piece of thread between the grips winds with the
-/// loop, which is what decides a tie.
-const PEG_ROLL_PER_RAD: f64 = -0.25;
+/// One way to make the wrap.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Wrap {
+    /// How far the peg rolls its jaws about their axis per radian the wrapper goes round, rad
+    /// (negative: against the wrap).
+    roll_per_rad: f64,
+    /// Added to the drawn height of the loop above the peg's tips, m.
+    raise_m: f64,
+}
+
+impl Wrap {
+    const fn new(roll_per_rad: f64, raise_m: f64) -> Wrap {
+        Wrap {
+            roll_per_rad,
+            raise_m,
+        }
+    }
+}
+
+/// The wrap made without rehearsal, and the one planned up to the wrap: the roll that ties
+/// most often alone, at the drawn height (12 of seeds 0-19, 38 of 0-59).
+const DRAWN_WRAP: Wrap = Wrap::new(-0.25, 0.0);
+
+/// The wraps the expert rehearses, in order; it makes the first that ties. Measured, not
+/// derived (realistic preset): the first alone ties 14 of seeds 0-19; which wrap ties differs
+/// from start to start, because it depends on how the piece of thread between the grips
+/// winds with the loop (see the module docs). The order is a greedy cover of seeds 0-19 over
+/// 36 combinations of 6 rolls and 6 heights, then the combinations that tied most often.
+const WRAPS: [Wrap; 10] = [
+    Wrap::new(-0.25, 0.001),
+    Wrap::new(-0.25, 0.0),
+    Wrap::new(-0.2, 0.001),
+    Wrap::new(-0.3, 0.001),
+    Wrap::new(-0.3, 0.003),
+    Wrap::new(-0.3, 0.0),
+    Wrap::new(-0.3, 0.002),
+    Wrap::new(0.0, 0.0),
+    Wrap::new(-0.15, 0.0),
+    Wrap::new(-0.15, 0.001),
+];
 
 /// How far the peg draws back along its jaws out of the loop, m.
 const RETRACT_M: f64 = 0.02;
@@ -301,6 +284,14 @@ pub struct KnotTyingExpert {
     attempts: u32,
     /// Whether the wrap is skipped (a near miss: the loop is never made).
     skip_wrap: bool,
+    /// The wrap it makes (see [`WRAPS`]).
+    wrap: Wrap,
+    /// Whether the wraps are still to be rehearsed.
+    rehearse: bool,
+    /// When it last acted, s (to learn the driver's control period).
+    last_act_s: Option<f64>,
+    /// The driver's control period, s.
+    control_period_s: f64,
     done: bool,
 }
 
@@ -339,6 +330,10 @@ impl KnotTyingExpert {
             post: Point3::origin(),
             attempts: 0,
             skip_wrap: false,
+            wrap: DRAWN_WRAP,
+            rehearse: true,
+            last_act_s: None,
+            control_period_s: 0.01,
             done: false,
         }
     }
@@ -348,6 +343,37 @@ impl KnotTyingExpert {
     pub fn without_wrap(mut self) -> KnotTyingExpert {
         self.skip_wrap = true;
         self
+    }
+
+    /// The same expert, except that it makes its first wrap without rehearsing it.
+    #[must_use]
+    pub fn without_rehearsal(mut self) -> KnotTyingExpert {
+        self.rehearse = false;
+        self
+    }
+
+    /// Rehearses each wrap of [`WRAPS`] in turn on a copy of the simulator, and keeps the
+    /// first that ties (or [`DRAWN_WRAP`], if none does).
+    fn choose_wrap(&mut self, obs: &ExpertObservation<'_>) {
+        self.rehearse = false;
+        let Some(sim) = obs.simulator else {
+            return;
+        };
+        let left_s = self.spec.max_duration_s - obs.time_s;
+        for wrap in WRAPS {
+            let mut trial = self.clone();
+            trial.wrap = wrap;
+            if rehearse(sim, &mut trial, self.control_period_s, left_s).success {
+                self.wrap = wrap;
+                return;
+            }
+        }
+        self.wrap = DRAWN_WRAP;
+    }
+
+    /// Height of the loop above the peg's tips, m: as drawn, raised as the wrap asks.
+    fn loop_above_tips_m(&self) -> f64 {
+        self.choices.loop_above_tips_m + self.wrap.raise_m
     }
 
     fn enter(&mut self, phase: Phase, now_s: f64) {
@@ -424,7 +450,7 @@ impl KnotTyingExpert {
             d,
             r,
             alpha_in: a2.y.atan2(a2.x) + (r / d).clamp(-1.0, 1.0).acos(),
-            ring_height_m: self.choices.post_tip_height_m + self.choices.loop_above_tips_m
+            ring_height_m: self.choices.post_tip_height_m + self.loop_above_tips_m()
                 - (anchor.z - obs.scene.pad_top_m()),
         })
     }
@@ -451,7 +477,7 @@ impl KnotTyingExpert {
             out.push((
                 theta,
                 rho,
-                (anchor.z + h - tips_z).min(c.loop_above_tips_m + 0.004),
+                (anchor.z + h - tips_z).min(self.loop_above_tips_m() + 0.004),
             ));
         }
         Some(out)
@@ -565,6 +591,22 @@ impl WrapGeometry {
 impl Expert for KnotTyingExpert {
     fn act(&mut self, obs: &ExpertObservation<'_>) -> Bimanual<ArmTarget> {
         let now = obs.time_s;
+        if let Some(last) = self.last_act_s.replace(now)
+            && now > last
+        {
+            self.control_period_s = now - last;
+        }
+        let wrap_next = self.phase == Phase::Lift
+            && self
+                .plans
+                .as_ref()
+                .zip(self.peg)
+                .is_some_and(|(p, peg)| p.get(other_arm(peg)).idle());
+        if wrap_next && self.rehearse && !self.skip_wrap {
+            // Before this tick changes anything, so that each trial starts where the real
+            // run stands.
+            self.choose_wrap(obs);
+        }
         let mut plans = self.plans.take().unwrap_or_else(|| plans_from(obs));
         let e = self.spec.expert.clone();
         let peg = match self.peg {
@@ -706,7 +748,7 @@ impl Expert for KnotTyingExpert {
                             .map(|(t, _, _)| {
                                 let roll = UnitQuaternion::from_axis_angle(
                                     &axis,
-                                    PEG_ROLL_PER_RAD * (t - theta0),
+                                    self.wrap.roll_per_rad * (t - theta0),
                                 );
                                 Pose::from_parts(q.translation, roll * q.rotation)
                             })

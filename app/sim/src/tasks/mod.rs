@@ -10,7 +10,9 @@
 //! Detectors read the physical state only (particle positions, the grasp constraints the
 //! physics holds, the rope's knot determinant), never an expert's bookkeeping. Experts know
 //! the TRUE state but command through the REPORTED kinematics, as a policy would, correcting
-//! each tick with the relative motion still to make ([`motion::corrected_goal`]).
+//! each tick with the relative motion still to make ([`motion::corrected_goal`]). An expert
+//! may also [`rehearse`] on a copy of the simulator before it moves: the knot expert does, to
+//! pick a wrap that ties.
 
 pub mod knot_tying;
 pub mod motion;
@@ -157,6 +159,10 @@ pub struct ExpertObservation<'a> {
     pub camera_from_workspace: Pose,
     /// The scene (ground truth).
     pub scene: &'a Scene,
+    /// The whole simulator, when the expert runs on one: an expert may rehearse a move on a
+    /// copy of it (a copy steps exactly as the original, see [`rehearse`]) and then make the
+    /// move that worked. `None` where only the scene is at hand.
+    pub simulator: Option<&'a crate::simulator::Simulator>,
 }
 
 impl ExpertObservation<'_> {
@@ -184,6 +190,20 @@ pub fn expert_for(spec: &TaskSpec, seed: u64) -> Box<dyn Expert> {
         Task::NeedleHandover => Box::new(needle_handover::NeedleHandoverExpert::new(spec, seed)),
         Task::KnotTying => Box::new(knot_tying::KnotTyingExpert::new(spec, seed)),
     }
+}
+
+/// What `expert`, in its current state, would do from the simulator's current state: a copy
+/// of the simulator runs it headless at `control_period_s` until it is done or
+/// `max_duration_s` passes. The copy steps exactly as the original does, so the outcome is
+/// the one the real run will have if the expert is then driven at the same period.
+pub fn rehearse(
+    simulator: &crate::simulator::Simulator,
+    expert: &mut dyn Expert,
+    control_period_s: f64,
+    max_duration_s: f64,
+) -> crate::simulator::EpisodeOutcome {
+    let mut copy = simulator.clone();
+    crate::simulator::run_episode(&mut copy, expert, control_period_s, max_duration_s)
 }
 
 /// Both arms' plans turned into corrected `servo_cp` goals at `obs.time_s`.
