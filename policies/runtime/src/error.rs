@@ -37,6 +37,17 @@ pub enum BundleError {
         /// What it is.
         found: String,
     },
+    /// ONNX Runtime could not load or run a graph.
+    #[error("{}: ONNX Runtime: {message}", path.display())]
+    Graph {
+        /// The graph file.
+        path: PathBuf,
+        /// ONNX Runtime's message.
+        message: String,
+    },
+    /// ONNX Runtime itself is not available.
+    #[error(transparent)]
+    Runtime(#[from] crate::runtime::RuntimeError),
 }
 
 impl BundleError {

@@ -1,0 +1,357 @@
+//! Finding and loading ONNX Runtime.
+//!
+//! ort's default build downloads ONNX Runtime from a host this kind of machine cannot reach,
+//! so the console loads the shared library at run time (ort's `load-dynamic`) and finds it
+//! on its own, in this order:
+//!
+//! 1. an explicit path: the config's `policy.onnxruntime` or [`RuntimeOptions::library`];
+//! 2. the environment: `SRT_ORT_DYLIB`, then ort's own `ORT_DYLIB_PATH`;
+//! 3. the project-local install that `policies/tools/setup.sh` makes: the `onnxruntime`
+//!    wheel in `.venv/` at the project root;
+//! 4. the system: `libonnxruntime.so` in `LD_LIBRARY_PATH`, `/usr/local/lib`, `/usr/lib`.
+//!
+//! The library is loaded once per process. Its minor version must be at least
+//! [`MIN_MINOR_VERSION`] (ort's `api-24`, so that the 1.24 runtime of the
+//! `onnxruntime-openvino` wheel loads too).
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use thiserror::Error;
+
+/// The oldest ONNX Runtime minor version (1.x) this build can use.
+pub const MIN_MINOR_VERSION: u32 = 24;
+
+/// Environment variable naming the library file, checked first.
+pub const ENV_LIBRARY: &str = "SRT_ORT_DYLIB";
+
+/// ort's own environment variable for the library file.
+pub const ENV_ORT_LIBRARY: &str = "ORT_DYLIB_PATH";
+
+/// Environment variable naming the project root (where `.venv/` is looked for).
+pub const ENV_PROJECT_DIR: &str = "SRT_PROJECT_DIR";
+
+/// How to get ONNX Runtime, for error messages.
+pub const HOW_TO_GET: &str = "run `policies/tools/setup.sh` (it installs the `onnxruntime` wheel \
+from PyPI into .venv/ at the project root, where the console finds it), or `pip install \
+onnxruntime` anywhere and set SRT_ORT_DYLIB to its \
+site-packages/onnxruntime/capi/libonnxruntime.so.<version>";
+
+/// Which execution provider runs the graphs.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum Provider {
+    /// ONNX Runtime's CPU provider (the default, and the reference).
+    #[default]
+    Cpu,
+    /// NVIDIA CUDA (needs the `onnxruntime-gpu` build).
+    Cuda,
+    /// NVIDIA `TensorRT` (needs the `onnxruntime-gpu` build and `TensorRT` itself).
+    TensorRt,
+}
+
+impl Provider {
+    /// Stable name, as in configs.
+    pub const fn id(self) -> &'static str {
+        match self {
+            Provider::Cpu => "cpu",
+            Provider::Cuda => "cuda",
+            Provider::TensorRt => "tensor_rt",
+        }
+    }
+}
+
+/// How sessions are made.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RuntimeOptions {
+    /// An explicit library file (the config's path); searched first.
+    pub library: Option<PathBuf>,
+    /// The execution provider.
+    pub provider: Provider,
+    /// Threads inside one operator (ONNX Runtime's intra-op pool).
+    pub intra_threads: usize,
+}
+
+impl Default for RuntimeOptions {
+    fn default() -> Self {
+        RuntimeOptions {
+            library: None,
+            provider: Provider::Cpu,
+            intra_threads: 2,
+        }
+    }
+}
+
+/// Why ONNX Runtime is not available.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum RuntimeError {
+    /// No library file was found.
+    #[error("ONNX Runtime was not found (looked for {}); to get it, {HOW_TO_GET}", looked.join(", "))]
+    NotFound {
+        /// Where it was looked for.
+        looked: Vec<String>,
+    },
+    /// A library file was found but did not load.
+    #[error("ONNX Runtime at {} did not load: {message}; to get a working one, {HOW_TO_GET}", path.display())]
+    Load {
+        /// The file.
+        path: PathBuf,
+        /// ort's message (a version below 1.24 says so here).
+        message: String,
+    },
+    /// A second, different library was asked for after one was loaded.
+    #[error("ONNX Runtime is already loaded from {}; {} cannot be loaded as well", loaded.display(), asked.display())]
+    AlreadyLoaded {
+        /// The loaded one.
+        loaded: PathBuf,
+        /// The other one.
+        asked: PathBuf,
+    },
+    /// The execution provider is not in this build of ONNX Runtime.
+    #[error("execution provider {provider} is not available in the ONNX Runtime at {}: {message}", path.display())]
+    Provider {
+        /// The provider.
+        provider: &'static str,
+        /// The library.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+}
+
+/// The project root as built (policies/runtime's grandparent), for the `.venv` lookup.
+fn built_project_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("..")
+}
+
+/// `libonnxruntime.so.*` files in `dir/.venv/lib/python*/site-packages/onnxruntime/capi/`.
+fn venv_libraries(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let Ok(entries) = std::fs::read_dir(dir.join(".venv").join("lib")) else {
+        return out;
+    };
+    for python in entries.flatten() {
+        let capi = python
+            .path()
+            .join("site-packages")
+            .join("onnxruntime")
+            .join("capi");
+        let Ok(files) = std::fs::read_dir(&capi) else {
+            continue;
+        };
+        for f in files.flatten() {
+            let name = f.file_name().to_string_lossy().into_owned();
+            if name.starts_with("libonnxruntime.so") {
+                out.push(f.path());
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// Where [`find_library`] looks, after an explicit path.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct SearchPlaces {
+    /// `SRT_ORT_DYLIB`, then `ORT_DYLIB_PATH`, as set.
+    pub env: Vec<(&'static str, Option<PathBuf>)>,
+    /// Directories whose `.venv/` may hold the wheel, first match wins.
+    pub project_dirs: Vec<PathBuf>,
+    /// Directories that may hold `libonnxruntime.so`.
+    pub system_dirs: Vec<PathBuf>,
+}
+
+impl SearchPlaces {
+    /// This process's: its environment, the current directory and its ancestors, the source
+    /// tree it was built from, the system's library directories.
+    pub fn of_this_process() -> SearchPlaces {
+        let env = [ENV_LIBRARY, ENV_ORT_LIBRARY]
+            .map(|v| (v, std::env::var_os(v).map(PathBuf::from)))
+            .to_vec();
+        let mut project_dirs = Vec::new();
+        if let Some(v) = std::env::var_os(ENV_PROJECT_DIR) {
+            project_dirs.push(PathBuf::from(v));
+        }
+        if let Ok(cwd) = std::env::current_dir() {
+            project_dirs.extend(cwd.ancestors().map(Path::to_path_buf));
+        }
+        project_dirs.push(built_project_dir());
+        let mut system_dirs: Vec<PathBuf> = std::env::var_os("LD_LIBRARY_PATH")
+            .map(|v| std::env::split_paths(&v).collect())
+            .unwrap_or_default();
+        system_dirs
+            .extend(["/usr/local/lib", "/usr/lib", "/usr/lib/x86_64-linux-gnu"].map(PathBuf::from));
+        SearchPlaces {
+            env,
+            project_dirs,
+            system_dirs,
+        }
+    }
+}
+
+/// Finds the library by the rules of the module docs; `explicit` is the config's path.
+pub fn find_library(explicit: Option<&Path>) -> Result<PathBuf, RuntimeError> {
+    find_library_in(explicit, &SearchPlaces::of_this_process())
+}
+
+/// [`find_library`] over given places.
+pub fn find_library_in(
+    explicit: Option<&Path>,
+    places: &SearchPlaces,
+) -> Result<PathBuf, RuntimeError> {
+    let mut looked = Vec::new();
+    if let Some(p) = explicit {
+        if p.is_file() {
+            return Ok(p.to_path_buf());
+        }
+        looked.push(format!("the configured {} (no such file)", p.display()));
+    }
+    for (var, value) in &places.env {
+        match value {
+            Some(v) if v.is_file() => return Ok(v.clone()),
+            Some(v) => looked.push(format!("{var}={} (no such file)", v.display())),
+            None => looked.push(format!("{var} (unset)")),
+        }
+    }
+    for root in &places.project_dirs {
+        if let Some(lib) = venv_libraries(root).pop() {
+            return Ok(lib);
+        }
+    }
+    looked.push("the project's .venv/ (from the current directory up, and the source tree)".into());
+    for dir in &places.system_dirs {
+        let lib = dir.join("libonnxruntime.so");
+        if lib.is_file() {
+            return Ok(lib);
+        }
+    }
+    looked.push("libonnxruntime.so in LD_LIBRARY_PATH, /usr/local/lib and /usr/lib".into());
+    Err(RuntimeError::NotFound { looked })
+}
+
+/// The library loaded in this process and ONNX Runtime's environment (its thread pools and
+/// logging), kept for the process's lifetime.
+static LOADED: OnceLock<Result<(PathBuf, ort::environment::Environment), RuntimeError>> =
+    OnceLock::new();
+
+/// ONNX Runtime, loaded.
+#[derive(Debug, Clone, Copy)]
+pub struct Loaded {
+    /// The library file.
+    pub library: &'static Path,
+    /// The process's environment, which sessions are made in.
+    pub environment: &'static ort::environment::Environment,
+}
+
+/// Loads ONNX Runtime once per process (later calls return the first result).
+pub fn ensure_loaded(explicit: Option<&Path>) -> Result<Loaded, RuntimeError> {
+    let result = LOADED.get_or_init(|| {
+        let path = find_library(explicit)?;
+        let load_error = |e: &dyn std::fmt::Display| RuntimeError::Load {
+            path: path.clone(),
+            message: e.to_string(),
+        };
+        let environment = ort::init_from(&path)
+            .map_err(|e| load_error(&e))?
+            .with_name("srt-console")
+            .build()
+            .map_err(|e| load_error(&e))?;
+        Ok((path, environment))
+    });
+    let (path, environment) = match result {
+        Ok((p, e)) => (p.as_path(), e),
+        Err(e) => return Err(e.clone()),
+    };
+    if let Some(asked) = explicit
+        && asked.is_file()
+        && asked.canonicalize().ok() != path.canonicalize().ok()
+    {
+        return Err(RuntimeError::AlreadyLoaded {
+            loaded: path.to_path_buf(),
+            asked: asked.to_path_buf(),
+        });
+    }
+    Ok(Loaded {
+        library: path,
+        environment,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn temp_dir(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("srt-policy-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap_or_default();
+        d
+    }
+
+    #[test]
+    fn absent_runtime_says_how_to_get_it() {
+        let places = SearchPlaces {
+            env: vec![
+                (
+                    ENV_LIBRARY,
+                    Some(PathBuf::from("/nonexistent/libonnxruntime.so")),
+                ),
+                (ENV_ORT_LIBRARY, None),
+            ],
+            project_dirs: vec![temp_dir("empty")],
+            system_dirs: vec![PathBuf::from("/nonexistent")],
+        };
+        let e = find_library_in(Some(Path::new("/also/missing.so")), &places)
+            .unwrap_err()
+            .to_string();
+        for part in [
+            "ONNX Runtime was not found",
+            "the configured /also/missing.so (no such file)",
+            "SRT_ORT_DYLIB=/nonexistent/libonnxruntime.so (no such file)",
+            "ORT_DYLIB_PATH (unset)",
+            "policies/tools/setup.sh",
+            "pip install onnxruntime",
+        ] {
+            assert!(e.contains(part), "{part:?} missing from: {e}");
+        }
+    }
+
+    #[test]
+    fn the_search_order_is_config_env_project_system() {
+        let root = temp_dir("order");
+        let capi = root.join(".venv/lib/python3.11/site-packages/onnxruntime/capi");
+        std::fs::create_dir_all(&capi).unwrap_or_default();
+        let venv_lib = capi.join("libonnxruntime.so.1.32.0");
+        let env_lib = root.join("env.so");
+        let config_lib = root.join("config.so");
+        let system = root.join("sys");
+        std::fs::create_dir_all(&system).unwrap_or_default();
+        for f in [
+            &venv_lib,
+            &env_lib,
+            &config_lib,
+            &system.join("libonnxruntime.so"),
+        ] {
+            std::fs::write(f, b"").unwrap_or_default();
+        }
+        let mut places = SearchPlaces {
+            env: vec![(ENV_LIBRARY, Some(env_lib.clone()))],
+            project_dirs: vec![root.clone()],
+            system_dirs: vec![system.clone()],
+        };
+        assert_eq!(
+            find_library_in(Some(&config_lib), &places).ok(),
+            Some(config_lib)
+        );
+        assert_eq!(find_library_in(None, &places).ok(), Some(env_lib));
+        places.env.clear();
+        assert_eq!(find_library_in(None, &places).ok(), Some(venv_lib));
+        places.project_dirs.clear();
+        assert_eq!(
+            find_library_in(None, &places).ok(),
+            Some(system.join("libonnxruntime.so"))
+        );
+    }
+}

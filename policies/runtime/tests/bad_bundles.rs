@@ -1,0 +1,146 @@
+//! Bundles that do not match their manifest, or graphs ONNX Runtime cannot load, are refused
+//! at load time with an error naming the file, the field and what was expected; a NaN the
+//! network puts out is refused at run time, naming where it is.
+//!
+//! Needs ONNX Runtime: `policies/tools/setup.sh` installs it (CI runs it).
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, missing_docs)]
+
+use std::path::{Path, PathBuf};
+
+use srt_policy::runtime::RuntimeOptions;
+use srt_policy::{InferenceError, PolicyBundle};
+
+fn bundles() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join("bundles")
+}
+
+/// A fresh copy of the bundle `name` in a temporary directory.
+fn copy_of(name: &str, case: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("srt-bad-bundle-{case}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    for entry in std::fs::read_dir(bundles().join(name)).unwrap() {
+        let entry = entry.unwrap();
+        if entry.path().is_file() {
+            std::fs::copy(entry.path(), dir.join(entry.file_name())).unwrap();
+        }
+    }
+    dir
+}
+
+fn refused(dir: &Path) -> String {
+    match PolicyBundle::load(dir, &RuntimeOptions::default()) {
+        Ok(_) => panic!("{} was accepted", dir.display()),
+        Err(e) => e.to_string(),
+    }
+}
+
+fn edit_manifest(dir: &Path, from: &str, to: &str) {
+    let path = dir.join("manifest.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert!(text.contains(from), "{from:?} not in the manifest");
+    std::fs::write(path, text.replacen(from, to, 1)).unwrap();
+}
+
+#[test]
+fn the_committed_bundles_load() {
+    for name in ["act_tiny", "dp_tiny"] {
+        let b = PolicyBundle::load(&bundles().join(name), &RuntimeOptions::default())
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(b.manifest().name, name);
+    }
+}
+
+#[test]
+fn a_missing_graph_is_named() {
+    let dir = copy_of("act_tiny", "missing");
+    std::fs::remove_file(dir.join("act.onnx")).unwrap();
+    let e = refused(&dir);
+    assert!(e.contains("act.onnx: cannot read"), "{e}");
+}
+
+#[test]
+fn a_corrupt_graph_is_named() {
+    let dir = copy_of("act_tiny", "corrupt");
+    let bytes = std::fs::read(dir.join("act.onnx")).unwrap();
+    std::fs::write(dir.join("act.onnx"), &bytes[..bytes.len() / 3]).unwrap();
+    let e = refused(&dir);
+    assert!(e.contains("act.onnx: ONNX Runtime:"), "{e}");
+}
+
+#[test]
+fn an_unsupported_opset_is_named() {
+    let dir = copy_of("act_tiny", "opset");
+    std::fs::copy(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/opset99.onnx"),
+        dir.join("act.onnx"),
+    )
+    .unwrap();
+    let e = refused(&dir);
+    assert!(
+        e.contains("act.onnx: ONNX Runtime:") && e.contains("opset"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_graph_that_does_not_match_the_manifest_is_named() {
+    // The manifest says three cameras; the graph takes four.
+    let dir = copy_of("act_tiny", "cameras");
+    let text = std::fs::read_to_string(dir.join("manifest.toml")).unwrap();
+    let last = text.rfind("[[cameras]]").unwrap();
+    let end = last + text[last..].find("\n\n").unwrap() + 2;
+    let text = format!("{}{}", &text[..last], &text[end..]);
+    std::fs::write(dir.join("manifest.toml"), text).unwrap();
+    edit_manifest(
+        &dir,
+        "shape = [1, 4, 3, 224, 224]",
+        "shape = [1, 3, 3, 224, 224]",
+    );
+    let e = refused(&dir);
+    assert!(
+        e.contains("act.onnx: field `graph inputs `images` shape`: expected [1, 3, 3, 224, 224] (as the manifest says), found [1, 4, 3, 224, 224]"),
+        "{e}"
+    );
+
+    // Another network's graph in its place: inputs and outputs are not what ACT's are.
+    let dir = copy_of("act_tiny", "swapped");
+    std::fs::copy(bundles().join("dp_tiny/encoder.onnx"), dir.join("act.onnx")).unwrap();
+    let e = refused(&dir);
+    assert!(e.contains("act.onnx: field `graph"), "{e}");
+}
+
+#[test]
+fn nan_statistics_are_named() {
+    let dir = copy_of("act_tiny", "nan-stats");
+    edit_manifest(&dir, "std = [0.012", "std = [nan");
+    let e = refused(&dir);
+    assert!(
+        e.contains("manifest.toml: field `stats.std[0]`: expected a finite number, found NaN"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_nan_output_is_refused_with_its_place() {
+    let mut b =
+        PolicyBundle::load(&bundles().join("act_tiny"), &RuntimeOptions::default()).unwrap();
+    let images = vec![f32::NAN; b.image_len()];
+    match b.infer_normalized(&images, &[]) {
+        Err(e @ InferenceError::NonFinite { .. }) => {
+            let text = e.to_string();
+            assert!(text.contains("step 0, entry 0 is NaN"), "{text}");
+        }
+        other => panic!("expected a non-finite output error, got {other:?}"),
+    }
+    let e = b
+        .infer_normalized(&images[1..], &[])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("takes 602112 input numbers (4 cameras × 3 × 224 × 224), got 602111"),
+        "{e}"
+    );
+}
