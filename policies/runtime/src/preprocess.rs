@@ -1,0 +1,285 @@
+//! From each camera's native frame to the bundle's input tensor: crop (for
+//! [`ResizeRule::CenterCrop`]), resize, scale to `[0, 1]`, normalise per channel, and lay out
+//! as NCHW, all cameras written straight into one batched buffer.
+//!
+//! Resizing is separable and antialiased: each output pixel averages the input under a
+//! triangle filter as wide as the scale factor (PIL's bilinear resampling, which torchvision's
+//! `Resize(antialias=True)` and `F.interpolate(mode="bilinear", antialias=True)` follow), so a
+//! policy sees at inference what `policies/tools/export.py`'s `preprocess` gives it in
+//! training. The filter taps depend only on the sizes, so they are computed once per native
+//! size and reused.
+
+use srt_core::camera::{CameraFrame, PixelFormat};
+use thiserror::Error;
+
+use crate::manifest::{CameraInput, ResizeRule};
+
+/// A frame that cannot be fed to the policy.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum PreprocessError {
+    /// A camera the policy takes has no frame.
+    #[error("no frame from {feature}, which the policy takes as input {index}")]
+    Missing {
+        /// The camera's feature name.
+        feature: String,
+        /// Its place among the inputs.
+        index: usize,
+    },
+    /// The frame's pixel buffer does not match its size.
+    #[error("the frame from {feature} is {width}×{height} but holds {bytes} bytes")]
+    BadFrame {
+        /// The camera's feature name.
+        feature: String,
+        /// Width, pixels.
+        width: u32,
+        /// Height, pixels.
+        height: u32,
+        /// Bytes it holds.
+        bytes: usize,
+    },
+    /// The output buffer has the wrong length.
+    #[error("the input tensor needs {expected} numbers, the buffer has {found}")]
+    Output {
+        /// Needed.
+        expected: usize,
+        /// Given.
+        found: usize,
+    },
+}
+
+/// Taps of one output coordinate: the first input index and the weights from there.
+#[derive(Debug, Clone, PartialEq)]
+struct Taps {
+    start: Vec<usize>,
+    len: Vec<usize>,
+    weights: Vec<f32>,
+    /// Weights per output coordinate (the longest tap list).
+    stride: usize,
+}
+
+impl Taps {
+    /// Taps from `in_len` input samples starting at `offset` (a crop) to `out_len` outputs.
+    fn new(offset: usize, in_len: usize, out_len: usize) -> Taps {
+        let scale = in_len as f64 / out_len as f64;
+        let filter_scale = scale.max(1.0);
+        let support = filter_scale;
+        let stride = (support * 2.0).ceil() as usize + 1;
+        let mut start = Vec::with_capacity(out_len);
+        let mut len = Vec::with_capacity(out_len);
+        let mut weights = vec![0.0f32; out_len * stride];
+        for i in 0..out_len {
+            let center = (i as f64 + 0.5) * scale;
+            let lo = ((center - support + 0.5).floor().max(0.0)) as usize;
+            let hi = ((center + support + 0.5).floor() as usize).min(in_len);
+            let n = hi.saturating_sub(lo).min(stride);
+            let mut w: Vec<f64> = (0..n)
+                .map(|k| {
+                    let x = ((lo + k) as f64 + 0.5 - center) / filter_scale;
+                    (1.0 - x.abs()).max(0.0)
+                })
+                .collect();
+            let total: f64 = w.iter().sum();
+            if total > 0.0 {
+                for v in &mut w {
+                    *v /= total;
+                }
+            }
+            for (k, v) in w.iter().enumerate() {
+                weights[i * stride + k] = *v as f32;
+            }
+            start.push(offset + lo);
+            len.push(n);
+        }
+        Taps {
+            start,
+            len,
+            weights,
+            stride,
+        }
+    }
+}
+
+/// The crop and the taps for one native size.
+#[derive(Debug, Clone, PartialEq)]
+struct Plan {
+    native: (u32, u32),
+    columns: Taps,
+    rows: Taps,
+}
+
+impl Plan {
+    fn new(input: &CameraInput, width: u32, height: u32) -> Plan {
+        let (w, h) = (width as usize, height as usize);
+        let (out_w, out_h) = (input.width as usize, input.height as usize);
+        let (crop_x, crop_w, crop_y, crop_h) = match input.resize {
+            ResizeRule::Stretch => (0, w, 0, h),
+            ResizeRule::CenterCrop => {
+                // The largest centred window with the input's aspect ratio.
+                let target = out_w as f64 / out_h as f64;
+                if w as f64 / h as f64 > target {
+                    let cw = ((h as f64 * target).round() as usize).clamp(1, w);
+                    ((w - cw) / 2, cw, 0, h)
+                } else {
+                    let ch = ((w as f64 / target).round() as usize).clamp(1, h);
+                    (0, w, (h - ch) / 2, ch)
+                }
+            }
+        };
+        Plan {
+            native: (width, height),
+            columns: Taps::new(crop_x, crop_w, out_w),
+            rows: Taps::new(crop_y, crop_h, out_h),
+        }
+    }
+}
+
+/// Turns frames into a bundle's input tensor; keeps its filter taps between queries.
+#[derive(Debug, Clone)]
+pub struct Preprocessor {
+    inputs: Vec<CameraInput>,
+    plans: Vec<Option<Plan>>,
+    /// One resized row pass, per channel: `out_w × native_h` (reused).
+    scratch: Vec<f32>,
+}
+
+impl Preprocessor {
+    /// For the cameras of a manifest, in its order.
+    pub fn new(inputs: &[CameraInput]) -> Preprocessor {
+        Preprocessor {
+            inputs: inputs.to_vec(),
+            plans: vec![None; inputs.len()],
+            scratch: Vec::new(),
+        }
+    }
+
+    /// Numbers in the whole tensor.
+    pub fn len(&self) -> usize {
+        self.inputs
+            .iter()
+            .map(|c| 3 * c.width as usize * c.height as usize)
+            .sum()
+    }
+
+    /// Whether it takes no camera at all.
+    pub fn is_empty(&self) -> bool {
+        self.inputs.is_empty()
+    }
+
+    /// Writes `frames` (one per input, in the manifest's order) into `out`, the
+    /// `[1, N, 3, H, W]` tensor.
+    pub fn fill(
+        &mut self,
+        frames: &[Option<&CameraFrame>],
+        out: &mut [f32],
+    ) -> Result<(), PreprocessError> {
+        if out.len() != self.len() {
+            return Err(PreprocessError::Output {
+                expected: self.len(),
+                found: out.len(),
+            });
+        }
+        let mut offset = 0;
+        for (index, input) in self.inputs.iter().enumerate() {
+            let Some(frame) = frames.get(index).copied().flatten() else {
+                return Err(PreprocessError::Missing {
+                    feature: input.feature.clone(),
+                    index,
+                });
+            };
+            let bpp = frame.format.bytes_per_pixel();
+            let (w, h) = (frame.width_px as usize, frame.height_px as usize);
+            if w == 0 || h == 0 || frame.pixels.len() != w * h * bpp {
+                return Err(PreprocessError::BadFrame {
+                    feature: input.feature.clone(),
+                    width: frame.width_px,
+                    height: frame.height_px,
+                    bytes: frame.pixels.len(),
+                });
+            }
+            let native = (frame.width_px, frame.height_px);
+            let plan = match &mut self.plans[index] {
+                Some(p) if p.native == native => p,
+                slot => slot.insert(Plan::new(input, native.0, native.1)),
+            };
+            let size = 3 * input.width as usize * input.height as usize;
+            resample(
+                plan,
+                input,
+                &frame.pixels,
+                frame.format,
+                w,
+                &mut self.scratch,
+                &mut out[offset..offset + size],
+            );
+            offset += size;
+        }
+        Ok(())
+    }
+}
+
+/// Resizes one frame into its `3 × H × W` block of the tensor: columns first (per row, into
+/// `scratch`), then rows; then `(v / 255 - mean) / std`.
+fn resample(
+    plan: &Plan,
+    input: &CameraInput,
+    pixels: &[u8],
+    format: PixelFormat,
+    native_w: usize,
+    scratch: &mut Vec<f32>,
+    out: &mut [f32],
+) {
+    let bpp = format.bytes_per_pixel();
+    let (out_w, out_h) = (input.width as usize, input.height as usize);
+    // Only the rows the row taps read.
+    let first_row = plan.rows.start.first().copied().unwrap_or(0);
+    let last_row = plan
+        .rows
+        .start
+        .iter()
+        .zip(&plan.rows.len)
+        .map(|(s, n)| s + n)
+        .max()
+        .unwrap_or(0);
+    let rows = last_row.saturating_sub(first_row);
+    scratch.clear();
+    scratch.resize(3 * rows * out_w, 0.0);
+    let c = &plan.columns;
+    for r in 0..rows {
+        let row = &pixels[(first_row + r) * native_w * bpp..(first_row + r + 1) * native_w * bpp];
+        for x in 0..out_w {
+            let (s, n) = (c.start[x], c.len[x]);
+            let w = &c.weights[x * c.stride..x * c.stride + n];
+            let mut acc = [0.0f32; 3];
+            for (k, wk) in w.iter().enumerate() {
+                let p = &row[(s + k) * bpp..(s + k) * bpp + 3];
+                acc[0] += wk * f32::from(p[0]);
+                acc[1] += wk * f32::from(p[1]);
+                acc[2] += wk * f32::from(p[2]);
+            }
+            for ch in 0..3 {
+                scratch[(ch * rows + r) * out_w + x] = acc[ch];
+            }
+        }
+    }
+    let t = &plan.rows;
+    for ch in 0..3 {
+        let scale = 1.0 / (255.0 * input.std[ch]);
+        let bias = input.mean[ch] / input.std[ch];
+        let plane = &mut out[ch * out_h * out_w..(ch + 1) * out_h * out_w];
+        for y in 0..out_h {
+            let (s, n) = (t.start[y] - first_row, t.len[y]);
+            let w = &t.weights[y * t.stride..y * t.stride + n];
+            let dst = &mut plane[y * out_w..(y + 1) * out_w];
+            dst.fill(0.0);
+            for (k, wk) in w.iter().enumerate() {
+                let src = &scratch[(ch * rows + s + k) * out_w..(ch * rows + s + k + 1) * out_w];
+                for (d, v) in dst.iter_mut().zip(src) {
+                    *d += wk * v;
+                }
+            }
+            for d in dst.iter_mut() {
+                *d = *d * scale - bias;
+            }
+        }
+    }
+}
