@@ -263,7 +263,34 @@ def main() -> None:
                    choices=["camera_centric", "tool_centric", "hybrid_relative"])
     p.add_argument("--name")
     p.add_argument("--weights", type=Path, help="a trained state dict (random weights otherwise)")
+    p.add_argument("--check", action="store_true",
+                   help="export into a temporary directory and check that PyTorch's parity outputs "
+                        "there match the ones in --out within 1e-5 (CI runs this on the committed "
+                        "tiny bundles)")
     a = p.parse_args()
+    if a.check:
+        import tempfile
+
+        committed = a.out
+        with tempfile.TemporaryDirectory() as tmp:
+            a.out = Path(tmp)
+            run(a)
+            meta = json.loads((committed / "parity" / "parity.json").read_text())
+            worst = 0.0
+            for name, t in meta["tensors"].items():
+                want = np.fromfile(committed / "parity" / t["file"], dtype="<f4")
+                got = np.fromfile(a.out / "parity" / t["file"], dtype="<f4")
+                if want.shape != got.shape:
+                    sys.exit(f"{committed}: parity tensor {name} has {want.size} numbers, PyTorch gives {got.size}")
+                worst = max(worst, float(np.abs(want - got).max()))
+            if worst > 1e-5:
+                sys.exit(f"{committed}: the committed PyTorch outputs differ from PyTorch's by {worst:.2e}; re-export")
+            print(f"{committed}: PyTorch's outputs match the committed parity vectors (max diff {worst:.1e})")
+        return
+    run(a)
+
+
+def run(a) -> None:
     a.out.mkdir(parents=True, exist_ok=True)
     name = a.name or f"{a.kind}_{a.size}"
     if a.kind == "act":

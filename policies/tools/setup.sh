@@ -3,9 +3,10 @@
 #
 #   policies/tools/setup.sh            ONNX Runtime only (about 20 MB): what the console and
 #                                      the tests need; the console finds its library in .venv/
-#   policies/tools/setup.sh --export   also PyTorch and onnx (several GB: PyPI's torch is the
-#                                      CUDA build and needs its nvidia packages even on CPU),
-#                                      for policies/tools/export.py
+#   policies/tools/setup.sh --export   also PyTorch, onnx and OpenVINO (several GB: PyPI's
+#                                      torch is the CUDA build and needs its nvidia packages
+#                                      even on CPU), for policies/tools/export.py, the parity
+#                                      check and the inference benchmark's peers
 #
 # Everything comes from PyPI. Safe to run again: it installs only what is missing.
 set -euo pipefail
@@ -14,7 +15,7 @@ venv="$root/.venv"
 ort_version="1.32.0"
 want=("onnxruntime==$ort_version" "numpy")
 if [ "${1:-}" = "--export" ]; then
-  want+=("torch" "onnx")
+  want+=("torch" "onnx" "openvino")
 fi
 if [ ! -x "$venv/bin/python" ]; then
   python3 -m venv "$venv"
