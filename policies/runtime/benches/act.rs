@@ -10,7 +10,8 @@
 //! - Diffusion Policy (paper size) at 10 and 100 DDIM steps.
 //!
 //! `cargo bench -p srt-policy --bench act` (`SRT_BENCH_THREADS`, default 2;
-//! `SRT_BENCH_ITERS`, default 10). The paper-size bundles are exported into
+//! `SRT_BENCH_ITERS`, default 10; `SRT_BENCH_PROVIDER=cuda` or `tensor_rt` runs ort on a
+//! GPU, with the `onnxruntime-gpu` wheel). The paper-size bundles are exported into
 //! `target/policies/` on first use; that and the peers need `policies/tools/setup.sh
 //! --export` (PyTorch) and `openvino` in `.venv/`. Arguments criterion passes are ignored.
 
@@ -32,7 +33,7 @@ use srt_core::frames::{Bimanual, Pose};
 use srt_core::time::Timestamp;
 use srt_policy::PolicyBundle;
 use srt_policy::preprocess::Preprocessor;
-use srt_policy::runtime::RuntimeOptions;
+use srt_policy::runtime::{Provider, RuntimeOptions};
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -47,6 +48,14 @@ fn env_usize(name: &str, default: usize) -> usize {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(default)
+}
+
+fn provider() -> Provider {
+    match std::env::var("SRT_BENCH_PROVIDER").as_deref() {
+        Ok("cuda") => Provider::Cuda,
+        Ok("tensor_rt") => Provider::TensorRt,
+        _ => Provider::Cpu,
+    }
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -156,6 +165,7 @@ fn act(threads: usize, iters: usize) {
     }
     let options = RuntimeOptions {
         intra_threads: threads,
+        provider: provider(),
         ..RuntimeOptions::default()
     };
     let t = Instant::now();
@@ -193,7 +203,7 @@ fn act(threads: usize, iters: usize) {
             .fold(0.0, f64::max);
         d / rms
     });
-    row("ort fp32 (Rust)", ms, err);
+    row(&format!("ort fp32 (Rust, {})", provider().id()), ms, err);
     println!("  (session load {load_s:.1} s)");
 
     // Preprocessing: the four native frames into the 4 × 3 × 224 × 224 tensor.
@@ -220,6 +230,7 @@ fn diffusion(threads: usize, iters: usize) {
     };
     let options = RuntimeOptions {
         intra_threads: threads,
+        provider: provider(),
         ..RuntimeOptions::default()
     };
     let mut b = match PolicyBundle::load(&dir, &options) {

@@ -3,7 +3,13 @@
 //! network puts out is refused at run time, naming where it is.
 //!
 //! Needs ONNX Runtime: `policies/tools/setup.sh` installs it (CI runs it).
-#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, missing_docs)]
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::print_stdout,
+    missing_docs
+)]
 
 use std::path::{Path, PathBuf};
 
@@ -143,4 +149,24 @@ fn a_nan_output_is_refused_with_its_place() {
         e.contains("takes 602112 input numbers (4 cameras × 3 × 224 × 224), got 602111"),
         "{e}"
     );
+}
+
+#[test]
+fn an_absent_execution_provider_is_named() {
+    // The PyPI `onnxruntime` wheel is CPU-only: asking it for CUDA is refused, not ignored.
+    let options = RuntimeOptions {
+        provider: srt_policy::runtime::Provider::Cuda,
+        ..RuntimeOptions::default()
+    };
+    match PolicyBundle::load(&bundles().join("act_tiny"), &options) {
+        Ok(_) => println!("this ONNX Runtime has CUDA; nothing to check"),
+        Err(e) => {
+            let e = e.to_string();
+            println!("{e}");
+            assert!(
+                e.contains("execution provider cuda is not available in the ONNX Runtime at"),
+                "{e}"
+            );
+        }
+    }
 }
