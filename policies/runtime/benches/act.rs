@@ -10,8 +10,9 @@
 //! - Diffusion Policy (paper size) at 10 and 100 DDIM steps.
 //!
 //! `cargo bench -p srt-policy --bench act` (`SRT_BENCH_THREADS`, default 2;
-//! `SRT_BENCH_ITERS`, default 10; `SRT_BENCH_PROVIDER=cuda` or `tensor_rt` runs ort on a
-//! GPU, with the `onnxruntime-gpu` wheel). The paper-size bundles are exported into
+//! `SRT_BENCH_ITERS`, default 10; `SRT_BENCH_PROVIDER` = `cuda` or `tensor_rt` runs ort on
+//! a GPU, with the `onnxruntime-gpu` wheel; `openvino_fp32` or `openvino_bf16`, with the
+//! `onnxruntime-openvino` wheel's library in `SRT_ORT_DYLIB`). The paper-size bundles are exported into
 //! `target/policies/` on first use; that and the peers need `policies/tools/setup.sh
 //! --export` (PyTorch) and `openvino` in `.venv/`. Arguments criterion passes are ignored.
 
@@ -51,11 +52,10 @@ fn env_usize(name: &str, default: usize) -> usize {
 }
 
 fn provider() -> Provider {
-    match std::env::var("SRT_BENCH_PROVIDER").as_deref() {
-        Ok("cuda") => Provider::Cuda,
-        Ok("tensor_rt") => Provider::TensorRt,
-        _ => Provider::Cpu,
-    }
+    std::env::var("SRT_BENCH_PROVIDER")
+        .ok()
+        .and_then(|p| Provider::from_id(&p))
+        .unwrap_or(Provider::Cpu)
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -203,7 +203,7 @@ fn act(threads: usize, iters: usize) {
             .fold(0.0, f64::max);
         d / rms
     });
-    row(&format!("ort fp32 (Rust, {})", provider().id()), ms, err);
+    row(&format!("ort from Rust ({})", provider().id()), ms, err);
     println!("  (session load {load_s:.1} s)");
 
     // Preprocessing: the four native frames into the 4 × 3 × 224 × 224 tensor.

@@ -50,6 +50,11 @@ pub enum Provider {
     Cuda,
     /// NVIDIA `TensorRT` (needs the `onnxruntime-gpu` build and `TensorRT` itself).
     TensorRt,
+    /// Intel `OpenVINO` on the CPU in fp32 (needs the `onnxruntime-openvino` build, 1.24).
+    OpenVinoFp32,
+    /// Intel `OpenVINO` on the CPU with bf16 inference (AVX-512 BF16 or AMX); not the
+    /// reference: its chunks differ from fp32 by about 3 % of their RMS.
+    OpenVinoBf16,
 }
 
 impl Provider {
@@ -59,7 +64,22 @@ impl Provider {
             Provider::Cpu => "cpu",
             Provider::Cuda => "cuda",
             Provider::TensorRt => "tensor_rt",
+            Provider::OpenVinoFp32 => "openvino_fp32",
+            Provider::OpenVinoBf16 => "openvino_bf16",
         }
+    }
+
+    /// The provider called `id` (as [`Provider::id`] writes it).
+    pub fn from_id(id: &str) -> Option<Provider> {
+        [
+            Provider::Cpu,
+            Provider::Cuda,
+            Provider::TensorRt,
+            Provider::OpenVinoFp32,
+            Provider::OpenVinoBf16,
+        ]
+        .into_iter()
+        .find(|p| p.id() == id)
     }
 }
 

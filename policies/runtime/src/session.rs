@@ -2,6 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
+use ort::ep::ArbitrarilyConfigurableExecutionProvider;
 use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::value::{TensorElementType, ValueType};
@@ -149,6 +150,27 @@ impl Graph {
             Provider::TensorRt => builder
                 .with_execution_providers([ort::ep::TensorRT::default().build().error_on_failure()])
                 .map_err(|e| provider_error(e.to_string()))?,
+            Provider::OpenVinoFp32 | Provider::OpenVinoBf16 => {
+                let precision = if options.provider == Provider::OpenVinoBf16 {
+                    "bf16"
+                } else {
+                    "f32"
+                };
+                // OpenVINO's own CPU settings, as JSON (the EP's `load_config`).
+                let config = format!(
+                    r#"{{"CPU":{{"INFERENCE_PRECISION_HINT":"{precision}","INFERENCE_NUM_THREADS":"{}","PERFORMANCE_HINT":"LATENCY"}}}}"#,
+                    options.intra_threads.max(1)
+                );
+                let ep = ort::ep::OpenVINO::default()
+                    .with_device_type("CPU")
+                    .with_num_threads(options.intra_threads.max(1))
+                    .with_arbitrary_config("load_config", config)
+                    .build()
+                    .error_on_failure();
+                builder
+                    .with_execution_providers([ep])
+                    .map_err(|e| provider_error(e.to_string()))?
+            }
         };
         let session = builder
             .commit_from_file(&path)
