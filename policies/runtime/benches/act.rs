@@ -7,6 +7,10 @@
 //!   median and a ratio against PyTorch fp32;
 //! - preprocessing of the four native frames (2 × 1280×1024, 2 × 640×480) into the input
 //!   tensor, and decoding a chunk;
+//! - the console's fastest path: the same network with its convolutions in static int8
+//!   (calibrated on simulator frames, `policies/tools/make_fast_bundle.sh`) and the rest in
+//!   bf16, on `OpenVINO` through ort (the `onnxruntime-openvino` build, `setup.sh
+//!   --openvino`), with its decoded difference from PyTorch fp32 in mm and degrees;
 //! - Diffusion Policy (paper size) at 10 and 100 DDIM steps.
 //!
 //! `cargo bench -p srt-policy --bench act` (`SRT_BENCH_THREADS`, default 2;
@@ -117,6 +121,142 @@ fn frame(camera: CameraId, w: u32, h: u32) -> CameraFrame {
     }
 }
 
+/// export.py's parity input for `len` numbers.
+fn parity_input(len: usize) -> Vec<f32> {
+    (0..len as u64)
+        .map(|i| {
+            ((i.wrapping_mul(2_654_435_761) % (1 << 32)) as f64 / 4_294_967_296.0 * 4.0 - 2.0)
+                as f32
+        })
+        .collect()
+}
+
+fn read_f32(path: &Path) -> Option<Vec<f32>> {
+    std::fs::read(path).ok().map(|bytes| {
+        bytes
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect()
+    })
+}
+
+/// Largest difference relative to the reference's RMS.
+fn relative_error(out: &[f32], reference: &[f32]) -> f64 {
+    let rms = (reference.iter().map(|v| f64::from(*v).powi(2)).sum::<f64>()
+        / reference.len().max(1) as f64)
+        .sqrt();
+    let d = out
+        .iter()
+        .zip(reference)
+        .map(|(a, b)| f64::from((a - b).abs()))
+        .fold(0.0, f64::max);
+    d / rms
+}
+
+/// Largest position (mm) and rotation (degrees) difference between two normalised chunks
+/// once de-normalised with the bundle's statistics and decoded against the same anchor.
+fn decoded_error(b: &PolicyBundle, out: &[f32], reference: &[f32]) -> Option<(f64, f64)> {
+    let anchor = Bimanual::new(Pose::identity(), Pose::identity());
+    let (mut x, mut y) = (Vec::new(), Vec::new());
+    b.decode(out, &anchor, &mut x).ok()?;
+    b.decode(reference, &anchor, &mut y).ok()?;
+    let mut worst: (f64, f64) = (0.0, 0.0);
+    for (p, q) in x.iter().zip(&y) {
+        for arm in srt_core::frames::ArmId::ALL {
+            let (a, c) = (p.get(arm).camera_from_tool, q.get(arm).camera_from_tool);
+            let mm = (a.translation.vector - c.translation.vector).norm() * 1000.0;
+            let deg = a.rotation.angle_to(&c.rotation).to_degrees();
+            worst = (worst.0.max(mm), worst.1.max(deg));
+        }
+    }
+    Some(worst)
+}
+
+/// The fastest path, timed in a child process: ONNX Runtime is loaded once per process, and
+/// this path needs the OpenVINO build of it (`setup.sh --openvino`).
+fn child_fast_path(threads: usize, iters: usize) {
+    // SRT_BENCH_FAST_BUNDLE times another bundle this way (e.g. the fp32 one, for bf16 alone).
+    let dir = std::env::var_os("SRT_BENCH_FAST_BUNDLE").map_or_else(
+        || root().join("target/policies/act_paper_int8conv"),
+        PathBuf::from,
+    );
+    let options = RuntimeOptions {
+        intra_threads: threads,
+        provider: provider(),
+        ..RuntimeOptions::default()
+    };
+    let t = Instant::now();
+    let mut b = match PolicyBundle::load(&dir, &options) {
+        Ok(b) => b,
+        Err(e) => {
+            println!("{}", serde_json::json!({ "error": e.to_string() }));
+            return;
+        }
+    };
+    let load_s = t.elapsed().as_secs_f64();
+    let images = parity_input(b.image_len());
+    let mut out = Vec::new();
+    let ms = time_ms(iters, 2, || out = b.infer_normalized(&images, &[]).unwrap());
+    let reference = read_f32(&root().join("target/policies/act_paper/parity/actions.f32"));
+    let (rel, decoded) = match &reference {
+        Some(r) => (Some(relative_error(&out, r)), decoded_error(&b, &out, r)),
+        None => (None, None),
+    };
+    println!(
+        "{}",
+        serde_json::json!({
+            "median_ms": ms,
+            "rel_err": rel,
+            "mm": decoded.map(|d| d.0),
+            "deg": decoded.map(|d| d.1),
+            "load_s": load_s,
+        })
+    );
+}
+
+fn fast_path(threads: usize, iters: usize) -> Option<serde_json::Value> {
+    let bundle = root().join("target/policies/act_paper_int8conv");
+    if !bundle.join("manifest.toml").is_file() {
+        let ok = Command::new("bash")
+            .arg(root().join("policies/tools/make_fast_bundle.sh"))
+            .status()
+            .is_ok_and(|s| s.success());
+        if !ok {
+            println!(
+                "  fastest path: could not make its bundle (policies/tools/make_fast_bundle.sh)"
+            );
+            return None;
+        }
+    }
+    let Ok(library) = srt_policy::runtime::find_library(None, Provider::OpenVinoBf16) else {
+        println!(
+            "  fastest path: no OpenVINO build of ONNX Runtime (policies/tools/setup.sh --openvino)"
+        );
+        return None;
+    };
+    if !library.to_string_lossy().contains(".venv-openvino") {
+        println!(
+            "  fastest path: no OpenVINO build of ONNX Runtime (policies/tools/setup.sh --openvino)"
+        );
+        return None;
+    }
+    let out = Command::new(std::env::current_exe().ok()?)
+        .env("SRT_BENCH_CHILD", "fast")
+        .env("SRT_ORT_DYLIB", &library)
+        .env("SRT_BENCH_PROVIDER", Provider::OpenVinoBf16.id())
+        .env("SRT_BENCH_THREADS", threads.to_string())
+        .env("SRT_BENCH_ITERS", iters.to_string())
+        .output()
+        .ok()?;
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    let value: serde_json::Value = serde_json::from_str(text.lines().last()?).ok()?;
+    if let Some(e) = value["error"].as_str() {
+        println!("  fastest path: {e}");
+        return None;
+    }
+    Some(value)
+}
+
 fn act(threads: usize, iters: usize) {
     let Some(dir) = bundle("act", "act_paper") else {
         return;
@@ -177,34 +317,36 @@ fn act(threads: usize, iters: usize) {
         }
     };
     let load_s = t.elapsed().as_secs_f64();
-    let images: Vec<f32> = (0..b.image_len() as u64)
-        .map(|i| {
-            ((i.wrapping_mul(2_654_435_761) % (1 << 32)) as f64 / 4_294_967_296.0 * 4.0 - 2.0)
-                as f32
-        })
-        .collect();
-    let reference: Option<Vec<f32>> =
-        std::fs::read(dir.join("parity/actions.f32"))
-            .ok()
-            .map(|bytes| {
-                bytes
-                    .chunks_exact(4)
-                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                    .collect()
-            });
+    let images = parity_input(b.image_len());
+    let reference = read_f32(&dir.join("parity/actions.f32"));
     let mut out = Vec::new();
     let ms = time_ms(iters, 2, || out = b.infer_normalized(&images, &[]).unwrap());
-    let err = reference.map(|r| {
-        let rms = (r.iter().map(|v| f64::from(*v).powi(2)).sum::<f64>() / r.len() as f64).sqrt();
-        let d = out
-            .iter()
-            .zip(&r)
-            .map(|(a, b)| f64::from((a - b).abs()))
-            .fold(0.0, f64::max);
-        d / rms
-    });
+    let err = reference.as_ref().map(|r| relative_error(&out, r));
     row(&format!("ort from Rust ({})", provider().id()), ms, err);
     println!("  (session load {load_s:.1} s)");
+    if let Some(v) = fast_path(threads, iters)
+        && let Some(ms) = v["median_ms"].as_f64()
+    {
+        row("fastest: int8 conv + bf16 (OV)", ms, v["rel_err"].as_f64());
+        let peers_best = peers.as_ref().map(|p| {
+            ["pytorch_fp32", "pytorch_bf16", "openvino_bf16"]
+                .iter()
+                .filter_map(|k| p["engines"][*k]["median_ms"].as_f64())
+                .fold(f64::INFINITY, f64::min)
+        });
+        println!(
+            "  {:<28} decoded within {:.3} mm and {:.3}° of PyTorch fp32; {} every peer (session load {:.1} s)",
+            "",
+            v["mm"].as_f64().unwrap_or(f64::NAN),
+            v["deg"].as_f64().unwrap_or(f64::NAN),
+            match peers_best {
+                Some(best) if ms < best => "faster than",
+                Some(_) => "NOT faster than",
+                None => "not compared with",
+            },
+            v["load_s"].as_f64().unwrap_or(f64::NAN)
+        );
+    }
 
     // Preprocessing: the four native frames into the 4 × 3 × 224 × 224 tensor.
     let mut pre = Preprocessor::new(&b.manifest().cameras);
@@ -266,6 +408,10 @@ fn diffusion(threads: usize, iters: usize) {
 fn main() {
     let threads = env_usize("SRT_BENCH_THREADS", 2);
     let iters = env_usize("SRT_BENCH_ITERS", 10);
+    if std::env::var("SRT_BENCH_CHILD").as_deref() == Ok("fast") {
+        child_fast_path(threads, iters);
+        return;
+    }
     act(threads, iters);
     diffusion(threads, iters);
 }

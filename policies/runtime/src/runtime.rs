@@ -6,8 +6,10 @@
 //!
 //! 1. an explicit path: the config's `policy.onnxruntime` or [`RuntimeOptions::library`];
 //! 2. the environment: `SRT_ORT_DYLIB`, then ort's own `ORT_DYLIB_PATH`;
-//! 3. the project-local install that `policies/tools/setup.sh` makes: the `onnxruntime`
-//!    wheel in `.venv/` at the project root;
+//! 3. the project-local installs that `policies/tools/setup.sh` makes at the project root:
+//!    the `onnxruntime` wheel in `.venv/`, and with `--openvino` the `onnxruntime-openvino`
+//!    wheel (a build with the OpenVINO execution provider) in `.venv-openvino/`, which is
+//!    looked in first when an OpenVINO provider is asked for;
 //! 4. the system: `libonnxruntime.so` in `LD_LIBRARY_PATH`, `/usr/local/lib`, `/usr/lib`.
 //!
 //! The library is loaded once per process. Its minor version must be at least
@@ -146,10 +148,19 @@ fn built_project_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("..")
 }
 
-/// `libonnxruntime.so.*` files in `dir/.venv/lib/python*/site-packages/onnxruntime/capi/`.
-fn venv_libraries(dir: &Path) -> Vec<PathBuf> {
+/// The project-local environments, in the order they are searched for `provider`.
+pub fn venvs_for(provider: Provider) -> Vec<String> {
+    let (first, second) = match provider {
+        Provider::OpenVinoFp32 | Provider::OpenVinoBf16 => (".venv-openvino", ".venv"),
+        _ => (".venv", ".venv-openvino"),
+    };
+    vec![first.to_owned(), second.to_owned()]
+}
+
+/// `libonnxruntime.so.*` files in `dir/venv/lib/python*/site-packages/onnxruntime/capi/`.
+fn venv_libraries(dir: &Path, venv: &str) -> Vec<PathBuf> {
     let mut out = Vec::new();
-    let Ok(entries) = std::fs::read_dir(dir.join(".venv").join("lib")) else {
+    let Ok(entries) = std::fs::read_dir(dir.join(venv).join("lib")) else {
         return out;
     };
     for python in entries.flatten() {
@@ -177,16 +188,18 @@ fn venv_libraries(dir: &Path) -> Vec<PathBuf> {
 pub struct SearchPlaces {
     /// `SRT_ORT_DYLIB`, then `ORT_DYLIB_PATH`, as set.
     pub env: Vec<(&'static str, Option<PathBuf>)>,
-    /// Directories whose `.venv/` may hold the wheel, first match wins.
+    /// Directories whose environments may hold the wheel, first match wins.
     pub project_dirs: Vec<PathBuf>,
+    /// The environments' names, in order (see [`venvs_for`]).
+    pub venvs: Vec<String>,
     /// Directories that may hold `libonnxruntime.so`.
     pub system_dirs: Vec<PathBuf>,
 }
 
 impl SearchPlaces {
-    /// This process's: its environment, the current directory and its ancestors, the source
-    /// tree it was built from, the system's library directories.
-    pub fn of_this_process() -> SearchPlaces {
+    /// This process's, for `provider`: its environment, the current directory and its
+    /// ancestors, the source tree it was built from, the system's library directories.
+    pub fn of_this_process(provider: Provider) -> SearchPlaces {
         let env = [ENV_LIBRARY, ENV_ORT_LIBRARY]
             .map(|v| (v, std::env::var_os(v).map(PathBuf::from)))
             .to_vec();
@@ -206,14 +219,16 @@ impl SearchPlaces {
         SearchPlaces {
             env,
             project_dirs,
+            venvs: venvs_for(provider),
             system_dirs,
         }
     }
 }
 
-/// Finds the library by the rules of the module docs; `explicit` is the config's path.
-pub fn find_library(explicit: Option<&Path>) -> Result<PathBuf, RuntimeError> {
-    find_library_in(explicit, &SearchPlaces::of_this_process())
+/// Finds the library for `provider` by the rules of the module docs; `explicit` is the
+/// config's path.
+pub fn find_library(explicit: Option<&Path>, provider: Provider) -> Result<PathBuf, RuntimeError> {
+    find_library_in(explicit, &SearchPlaces::of_this_process(provider))
 }
 
 /// [`find_library`] over given places.
@@ -235,12 +250,17 @@ pub fn find_library_in(
             None => looked.push(format!("{var} (unset)")),
         }
     }
-    for root in &places.project_dirs {
-        if let Some(lib) = venv_libraries(root).pop() {
-            return Ok(lib);
+    for venv in &places.venvs {
+        for root in &places.project_dirs {
+            if let Some(lib) = venv_libraries(root, venv).pop() {
+                return Ok(lib);
+            }
         }
     }
-    looked.push("the project's .venv/ (from the current directory up, and the source tree)".into());
+    looked.push(format!(
+        "the project's {} (from the current directory up, and the source tree)",
+        places.venvs.join(" and ")
+    ));
     for dir in &places.system_dirs {
         let lib = dir.join("libonnxruntime.so");
         if lib.is_file() {
@@ -265,10 +285,11 @@ pub struct Loaded {
     pub environment: &'static ort::environment::Environment,
 }
 
-/// Loads ONNX Runtime once per process (later calls return the first result).
-pub fn ensure_loaded(explicit: Option<&Path>) -> Result<Loaded, RuntimeError> {
+/// Loads ONNX Runtime once per process (later calls return the first result), the library
+/// found for the first `provider` asked for.
+pub fn ensure_loaded(explicit: Option<&Path>, provider: Provider) -> Result<Loaded, RuntimeError> {
     let result = LOADED.get_or_init(|| {
-        let path = find_library(explicit)?;
+        let path = find_library(explicit, provider)?;
         let load_error = |e: &dyn std::fmt::Display| RuntimeError::Load {
             path: path.clone(),
             message: e.to_string(),
@@ -321,6 +342,7 @@ mod tests {
                 (ENV_ORT_LIBRARY, None),
             ],
             project_dirs: vec![temp_dir("empty")],
+            venvs: venvs_for(Provider::Cpu),
             system_dirs: vec![PathBuf::from("/nonexistent")],
         };
         let e = find_library_in(Some(Path::new("/also/missing.so")), &places)
@@ -356,9 +378,14 @@ mod tests {
         ] {
             std::fs::write(f, b"").unwrap_or_default();
         }
+        let ov_capi = root.join(".venv-openvino/lib/python3.11/site-packages/onnxruntime/capi");
+        std::fs::create_dir_all(&ov_capi).unwrap_or_default();
+        let ov_lib = ov_capi.join("libonnxruntime.so.1.24.1");
+        std::fs::write(&ov_lib, b"").unwrap_or_default();
         let mut places = SearchPlaces {
             env: vec![(ENV_LIBRARY, Some(env_lib.clone()))],
             project_dirs: vec![root.clone()],
+            venvs: venvs_for(Provider::Cpu),
             system_dirs: vec![system.clone()],
         };
         assert_eq!(
@@ -368,6 +395,9 @@ mod tests {
         assert_eq!(find_library_in(None, &places).ok(), Some(env_lib));
         places.env.clear();
         assert_eq!(find_library_in(None, &places).ok(), Some(venv_lib));
+        // An OpenVINO provider looks in the OpenVINO build's environment first.
+        places.venvs = venvs_for(Provider::OpenVinoBf16);
+        assert_eq!(find_library_in(None, &places).ok(), Some(ov_lib));
         places.project_dirs.clear();
         assert_eq!(
             find_library_in(None, &places).ok(),

@@ -122,7 +122,7 @@ impl Graph {
                 source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
             });
         }
-        let loaded = ensure_loaded(options.library.as_deref())?;
+        let loaded = ensure_loaded(options.library.as_deref(), options.provider)?;
         let graph_error = |e: &dyn std::fmt::Display| BundleError::Graph {
             path: path.clone(),
             message: e.to_string(),
