@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The console's fastest ACT path, made from the paper-size reference bundle:
-# target/policies/act_paper_int8conv (convolutions in static int8, calibrated on simulator
+# target/policies/act_paper_int8 (convolutions and linear layers in static int8, calibrated on simulator
 # frames; see quantize.py). Renders 12 calibration observations (3 tasks × 4 moments of their
 # scripted demonstrations) with `srt-console render`, then quantizes.
 # Needs `policies/tools/setup.sh --export`.
@@ -9,7 +9,7 @@ root="$(cd "$(dirname "$0")/../.." && pwd)"
 cd "$root"
 export NODEVICE_SELECT=1 XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
 reference=target/policies/act_paper
-out=target/policies/act_paper_int8conv
+out=target/policies/act_paper_int8
 if [ ! -f "$reference/manifest.toml" ]; then
   .venv/bin/python policies/tools/export.py act --size paper --name act_paper --out "$reference"
 fi

@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
-"""Derives a faster bundle from a reference (fp32) ACT bundle: its convolutions in static
-int8 (QDQ, per-channel weights), calibrated on simulator frames; everything else stays as
-it is. The result is its own bundle directory, so the console lists it beside the reference
-and fp32 stays the reference.
+"""Derives a faster bundle from a reference (fp32) ACT bundle: its convolutions and linear
+layers in static int8 (QDQ, per-channel weights), calibrated on simulator frames; the
+attention products and the action head stay float. The result is its own bundle
+directory, so the console lists it beside the reference and fp32 stays the reference.
 
     quantize.py --bundle target/policies/act_paper --out target/policies/act_paper_int8conv \\
         --frames DIR [DIR ...]
@@ -12,9 +12,18 @@ Each frames DIR holds one observation as `srt-console render` writes it:
 wrist_psm2). The frames are preprocessed as the console does (torch's antialiased bilinear
 resize, the manifest's normalisation).
 
-Only the convolutions are quantized: with the transformer's matrix products in int8 too,
-the chunk moved by about 45 % of its RMS on this network (random weights); with the
-convolutions alone, by 0.3-0.5 %.
+What is quantized was measured on the paper-size network (random weights, its head started
+at the mean action), decoded against the same anchor, run on OpenVINO in bf16, 2 threads:
+
+| int8 | time | decoded difference from fp32 |
+|---|---|---|
+| nothing (bf16 alone) | 87 ms | 0.21 mm |
+| convolutions | 69 ms | 0.29 mm, 0.12° |
+| convolutions, linear layers, attention products, head | 55 ms | 0.65 mm, 0.59° |
+| convolutions, linear layers (the default) | 48 ms | 0.48 mm, 0.27° |
+
+The node names are those after ONNX Runtime's pre-processing (`MatMulAddFusion` makes the
+linear layers `Gemm`s; the attention products stay `MatMul`s).
 """
 
 from __future__ import annotations
@@ -73,8 +82,13 @@ def main() -> None:
     p.add_argument("--bundle", type=Path, required=True)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--frames", type=Path, nargs="+", required=True)
+    p.add_argument("--ops", default="Conv,Gemm", help="the operator types to quantize, comma-separated")
+    p.add_argument("--exclude", default="/head/MatMul/MatMulAddFusion",
+                   help="node names left in float, comma-separated (default: the action head)")
+    p.add_argument("--method", default="minmax", choices=["minmax", "percentile", "entropy"])
     a = p.parse_args()
-    from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
+    from onnxruntime.quantization import (CalibrationDataReader, CalibrationMethod, QuantFormat, QuantType,
+                                          quantize_static)
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
     text = (a.bundle / "manifest.toml").read_text()
@@ -96,16 +110,20 @@ def main() -> None:
         quant_pre_process(str(a.bundle / "act.onnx"), str(pre))
         quantize_static(str(pre), str(a.out / "act.onnx"), Reader(), quant_format=QuantFormat.QDQ,
                         per_channel=True, activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
-                        op_types_to_quantize=["Conv"])
+                        op_types_to_quantize=a.ops.split(","),
+                        nodes_to_exclude=[n for n in a.exclude.split(",") if n],
+                        calibrate_method={"minmax": CalibrationMethod.MinMax,
+                                          "percentile": CalibrationMethod.Percentile,
+                                          "entropy": CalibrationMethod.Entropy}[a.method])
     name = re.search(r'^name = "(.*)"$', text, re.M).group(1)
-    text = re.sub(r'^name = ".*"$', f'name = "{name}_int8conv"', text, count=1, flags=re.M)
+    text = re.sub(r'^name = ".*"$', f'name = "{a.out.name}"', text, count=1, flags=re.M)
     text = re.sub(r'^notes = "(.*)"$',
-                  lambda m: f'notes = "{m.group(1)}; convolutions static int8 (QDQ), calibrated on '
+                  lambda m: f'notes = "{m.group(1)}; {a.ops} in static int8 (QDQ, {a.method}), calibrated on '
                             f'{len(samples)} simulator observations by quantize.py from {name}"',
                   text, count=1, flags=re.M)
     (a.out / "manifest.toml").write_text(text)
     shutil.rmtree(a.out / "parity", ignore_errors=True)
-    print(f"{a.out}: {name} with int8 convolutions, calibrated on {len(samples)} observations")
+    print(f"{a.out}: {name} with {a.ops} in int8, calibrated on {len(samples)} observations")
 
 
 if __name__ == "__main__":

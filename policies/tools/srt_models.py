@@ -160,6 +160,22 @@ class DecoderLayer(nn.Module):
         return self.n3(t + self.drop(self.ff(t)))
 
 
+# Per arm, the 6D rotation's entries (after position 3) and the identity's two columns.
+ROTATION_ROWS = [arm * 10 + i for arm in range(2) for i in range(3, 9)]
+IDENTITY_6D_ROWS = [arm * 10 + i for arm in range(2) for i in (3, 7)]
+
+
+def init_action_head(head: nn.Linear, rotation_scale: float = 0.1) -> None:
+    """Starts the head at the mean action: z-scored entries at 0, and the 6D rotation (not
+    z-scored) at the identity with small variation. Training starts from a valid rotation,
+    and an untrained network's chunks look like real ones to the decoder (near-orthonormal
+    columns), so precision studies on it are meaningful."""
+    with torch.no_grad():
+        head.bias.zero_()
+        head.bias[IDENTITY_6D_ROWS] = 1.0
+        head.weight[ROTATION_ROWS] *= rotation_scale
+
+
 def sine_positions(h: int, w: int, d: int) -> torch.Tensor:
     """DETR's 2-D sine position embedding, normalised: [h*w, d]."""
     half = d // 2
@@ -195,6 +211,7 @@ class ActPolicy(nn.Module):
         self.decoder_norm = nn.LayerNorm(d)
         self.queries = nn.Parameter(torch.zeros(cfg.chunk, d))
         self.head = nn.Linear(d, ACTION_DIM)
+        init_action_head(self.head)
         nn.init.normal_(self.camera_embed, std=0.02)
         nn.init.normal_(self.latent_pos, std=0.02)
         nn.init.normal_(self.queries, std=0.02)

@@ -7,10 +7,10 @@
 //!   median and a ratio against PyTorch fp32;
 //! - preprocessing of the four native frames (2 × 1280×1024, 2 × 640×480) into the input
 //!   tensor, and decoding a chunk;
-//! - the console's fastest path: the same network with its convolutions in static int8
-//!   (calibrated on simulator frames, `policies/tools/make_fast_bundle.sh`) and the rest in
-//!   bf16, on `OpenVINO` through ort (the `onnxruntime-openvino` build, `setup.sh
-//!   --openvino`), with its decoded difference from PyTorch fp32 in mm and degrees;
+//! - the console's fastest path: the same network with its convolutions and linear layers
+//!   in static int8 (calibrated on simulator frames, `policies/tools/make_fast_bundle.sh`)
+//!   and the rest in bf16, on `OpenVINO` through ort (the `onnxruntime-openvino` build,
+//!   `setup.sh --openvino`), with its decoded difference from PyTorch fp32 in mm and degrees;
 //! - Diffusion Policy (paper size) at 10 and 100 DDIM steps.
 //!
 //! `cargo bench -p srt-policy --bench act` (`SRT_BENCH_THREADS`, default 2;
@@ -177,7 +177,7 @@ fn decoded_error(b: &PolicyBundle, out: &[f32], reference: &[f32]) -> Option<(f6
 fn child_fast_path(threads: usize, iters: usize) {
     // SRT_BENCH_FAST_BUNDLE times another bundle this way (e.g. the fp32 one, for bf16 alone).
     let dir = std::env::var_os("SRT_BENCH_FAST_BUNDLE").map_or_else(
-        || root().join("target/policies/act_paper_int8conv"),
+        || root().join("target/policies/act_paper_int8"),
         PathBuf::from,
     );
     let options = RuntimeOptions {
@@ -215,7 +215,7 @@ fn child_fast_path(threads: usize, iters: usize) {
 }
 
 fn fast_path(threads: usize, iters: usize) -> Option<serde_json::Value> {
-    let bundle = root().join("target/policies/act_paper_int8conv");
+    let bundle = root().join("target/policies/act_paper_int8");
     if !bundle.join("manifest.toml").is_file() {
         let ok = Command::new("bash")
             .arg(root().join("policies/tools/make_fast_bundle.sh"))
@@ -327,7 +327,7 @@ fn act(threads: usize, iters: usize) {
     if let Some(v) = fast_path(threads, iters)
         && let Some(ms) = v["median_ms"].as_f64()
     {
-        row("fastest: int8 conv + bf16 (OV)", ms, v["rel_err"].as_f64());
+        row("fastest: int8 + bf16 (OpenVINO)", ms, v["rel_err"].as_f64());
         let peers_best = peers.as_ref().map(|p| {
             ["pytorch_fp32", "pytorch_bf16", "openvino_bf16"]
                 .iter()
