@@ -121,6 +121,7 @@ def main() -> None:
                   lambda m: f'notes = "{m.group(1)}; {a.ops} in static int8 (QDQ, {a.method}), calibrated on '
                             f'{len(samples)} simulator observations by quantize.py from {name}"',
                   text, count=1, flags=re.M)
+    text = text.rstrip("\n") + "\n\n[runtime]\nprovider = \"openvino_bf16\"\n"
     (a.out / "manifest.toml").write_text(text)
     shutil.rmtree(a.out / "parity", ignore_errors=True)
     print(f"{a.out}: {name} with {a.ops} in int8, calibrated on {len(samples)} observations")

@@ -38,6 +38,8 @@ pub struct PolicyBundle {
     graphs: Graphs,
     /// DDIM steps per query (Diffusion Policy).
     ddim_steps: u32,
+    /// The execution provider its graphs run on.
+    provider: crate::runtime::Provider,
 }
 
 /// A query that produced no usable chunk.
@@ -77,6 +79,13 @@ impl PolicyBundle {
     /// Loads the bundle in `dir`: the manifest, then each graph, checked against it.
     pub fn load(dir: &Path, options: &RuntimeOptions) -> Result<PolicyBundle, BundleError> {
         let manifest = Manifest::load(dir)?;
+        let mut effective = options.clone();
+        if options.bundle_provider
+            && let Some(p) = manifest.runtime.provider
+        {
+            effective.provider = p;
+        }
+        let options = &effective;
         let manifest_path = dir.join(crate::manifest::MANIFEST_FILE);
         let stats = manifest.action_stats().ok_or_else(|| {
             BundleError::field(&manifest_path, "stats", "20 entries each", "other lengths")
@@ -115,12 +124,18 @@ impl PolicyBundle {
             stats,
             graphs,
             ddim_steps,
+            provider: options.provider,
         })
     }
 
     /// The bundle's directory.
     pub fn dir(&self) -> &Path {
         &self.dir
+    }
+
+    /// The execution provider its graphs run on.
+    pub fn provider(&self) -> crate::runtime::Provider {
+        self.provider
     }
 
     /// Its manifest.

@@ -43,6 +43,9 @@
 //!
 //! [execution]
 //! temporal_ensemble_k = 0.01        # or receding_horizon = 8
+//!
+//! [runtime]                         # optional: the engine a bundle was made for
+//! provider = "openvino_bf16"        # cpu, cuda, tensor_rt, openvino_fp32, openvino_bf16
 //! ```
 //!
 //! A Diffusion Policy bundle has `[graphs.encoder]` (images → `global_cond` `[1, D]`),
@@ -324,6 +327,16 @@ pub struct ExecutionDefaults {
     pub receding_horizon: Option<usize>,
 }
 
+/// What the bundle was made to run on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RuntimeSpec {
+    /// The execution provider it is meant for (a quantized bundle names the engine it was
+    /// made for); the console's choice otherwise.
+    #[serde(default)]
+    pub provider: Option<crate::runtime::Provider>,
+}
+
 /// A bundle's manifest, as written.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -356,6 +369,9 @@ pub struct Manifest {
     /// How its chunks are executed by default.
     #[serde(default)]
     pub execution: ExecutionDefaults,
+    /// What it was made to run on.
+    #[serde(default)]
+    pub runtime: RuntimeSpec,
 }
 
 /// A shape as written in manifests: `[1, 4, 3, 224, 224]`.

@@ -53,9 +53,11 @@ pub enum Provider {
     /// NVIDIA `TensorRT` (needs the `onnxruntime-gpu` build and `TensorRT` itself).
     TensorRt,
     /// Intel `OpenVINO` on the CPU in fp32 (needs the `onnxruntime-openvino` build, 1.24).
+    #[serde(rename = "openvino_fp32")]
     OpenVinoFp32,
     /// Intel `OpenVINO` on the CPU with bf16 inference (AVX-512 BF16 or AMX); not the
     /// reference: its chunks differ from fp32 by about 3 % of their RMS.
+    #[serde(rename = "openvino_bf16")]
     OpenVinoBf16,
 }
 
@@ -90,8 +92,11 @@ impl Provider {
 pub struct RuntimeOptions {
     /// An explicit library file (the config's path); searched first.
     pub library: Option<PathBuf>,
-    /// The execution provider.
+    /// The execution provider, unless the bundle names one and `bundle_provider` is set.
     pub provider: Provider,
+    /// Whether a bundle's own `[runtime] provider` (a bundle made for one engine, like an
+    /// int8 one for `OpenVINO`) is used instead of `provider`.
+    pub bundle_provider: bool,
     /// Threads inside one operator (ONNX Runtime's intra-op pool).
     pub intra_threads: usize,
 }
@@ -101,6 +106,7 @@ impl Default for RuntimeOptions {
         RuntimeOptions {
             library: None,
             provider: Provider::Cpu,
+            bundle_provider: true,
             intra_threads: 2,
         }
     }

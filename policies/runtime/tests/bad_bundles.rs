@@ -170,3 +170,21 @@ fn an_absent_execution_provider_is_named() {
         }
     }
 }
+
+#[test]
+fn a_bundle_names_the_engine_it_was_made_for() {
+    let dir = copy_of("act_tiny", "runtime");
+    let path = dir.join("manifest.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    std::fs::write(&path, format!("{text}\n[runtime]\nprovider = \"cuda\"\n")).unwrap();
+    // The bundle's provider is used: CUDA, which the CPU wheel refuses by name.
+    let e = refused(&dir);
+    assert!(e.contains("execution provider cuda"), "{e}");
+    // Unless the console overrides it.
+    let options = RuntimeOptions {
+        bundle_provider: false,
+        ..RuntimeOptions::default()
+    };
+    let b = PolicyBundle::load(&dir, &options).unwrap();
+    assert_eq!(b.provider(), srt_policy::runtime::Provider::Cpu);
+}

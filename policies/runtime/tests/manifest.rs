@@ -165,6 +165,16 @@ fn valid_manifests_load() {
     // Defaults the manifest may leave out.
     assert!(s.clip_sample && s.set_alpha_to_one);
     assert_eq!(d.execution.receding_horizon, Some(8));
+    assert_eq!(d.runtime.provider, None);
+    let r = parse(&format!(
+        "{}\n[runtime]\nprovider = \"openvino_bf16\"\n",
+        act()
+    ))
+    .unwrap();
+    assert_eq!(
+        r.runtime.provider,
+        Some(srt_policy::runtime::Provider::OpenVinoBf16)
+    );
 }
 
 #[test]
@@ -353,6 +363,10 @@ fn each_mistake_is_named() {
                 "observation.images.endoscope.right\"\nwidth = 256",
             ),
             "field `cameras`: expected one input size",
+        ),
+        (
+            format!("{}\n[runtime]\nprovider = \"gpu\"\n", act()),
+            "unknown variant `gpu`",
         ),
         ("not toml at all [".to_owned(), "TOML parse error"),
     ];
