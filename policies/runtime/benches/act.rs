@@ -37,6 +37,7 @@ use srt_core::camera::{CameraFrame, CameraId, PixelFormat};
 use srt_core::frames::{Bimanual, Pose};
 use srt_core::time::Timestamp;
 use srt_policy::PolicyBundle;
+use srt_policy::parity::{parity_input, read_f32_file};
 use srt_policy::preprocess::Preprocessor;
 use srt_policy::runtime::{Provider, RuntimeOptions};
 
@@ -121,23 +122,8 @@ fn frame(camera: CameraId, w: u32, h: u32) -> CameraFrame {
     }
 }
 
-/// export.py's parity input for `len` numbers.
-fn parity_input(len: usize) -> Vec<f32> {
-    (0..len as u64)
-        .map(|i| {
-            ((i.wrapping_mul(2_654_435_761) % (1 << 32)) as f64 / 4_294_967_296.0 * 4.0 - 2.0)
-                as f32
-        })
-        .collect()
-}
-
 fn read_f32(path: &Path) -> Option<Vec<f32>> {
-    std::fs::read(path).ok().map(|bytes| {
-        bytes
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect()
-    })
+    read_f32_file(path).ok()
 }
 
 /// Largest difference relative to the reference's RMS.

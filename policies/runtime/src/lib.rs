@@ -9,6 +9,7 @@ pub mod bundle;
 pub mod ddim;
 pub mod error;
 pub mod manifest;
+pub mod parity;
 pub mod preprocess;
 pub mod runtime;
 pub mod session;

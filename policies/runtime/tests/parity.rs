@@ -16,6 +16,7 @@ use std::path::{Path, PathBuf};
 
 use srt_core::frames::{ArmId, Bimanual, Pose};
 use srt_policy::PolicyBundle;
+use srt_policy::parity::{parity_input, read_f32_file};
 use srt_policy::runtime::RuntimeOptions;
 
 const TOLERANCE: f32 = 1e-4;
@@ -27,22 +28,8 @@ fn bundle_dir(name: &str) -> PathBuf {
         .join(name)
 }
 
-/// export.py's `parity_input`: x[i] = ((i · 2654435761) mod 2³²) / 2³² · 4 − 2.
-fn parity_input(len: usize) -> Vec<f32> {
-    (0..len as u64)
-        .map(|i| {
-            ((i.wrapping_mul(2_654_435_761) % (1 << 32)) as f64 / 4_294_967_296.0 * 4.0 - 2.0)
-                as f32
-        })
-        .collect()
-}
-
 fn read_f32(dir: &Path, file: &str) -> Vec<f32> {
-    let bytes = std::fs::read(dir.join("parity").join(file)).unwrap();
-    bytes
-        .chunks_exact(4)
-        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-        .collect()
+    read_f32_file(&dir.join("parity").join(file)).unwrap()
 }
 
 fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
