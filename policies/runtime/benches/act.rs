@@ -158,6 +158,18 @@ fn decoded_error(b: &PolicyBundle, out: &[f32], reference: &[f32]) -> Option<(f6
     Some(worst)
 }
 
+/// Loads `dir` with `threads` intra-op threads on the bench's provider; the load time, s.
+fn load(dir: &Path, threads: usize) -> Result<(PolicyBundle, f64), srt_policy::BundleError> {
+    let options = RuntimeOptions {
+        intra_threads: threads,
+        provider: provider(),
+        ..RuntimeOptions::default()
+    };
+    let t = Instant::now();
+    let b = PolicyBundle::load(dir, &options)?;
+    Ok((b, t.elapsed().as_secs_f64()))
+}
+
 /// The fastest path, timed in a child process: ONNX Runtime is loaded once per process, and
 /// this path needs the OpenVINO build of it (`setup.sh --openvino`).
 fn child_fast_path(threads: usize, iters: usize) {
@@ -166,20 +178,13 @@ fn child_fast_path(threads: usize, iters: usize) {
         || root().join("target/policies/act_paper_int8"),
         PathBuf::from,
     );
-    let options = RuntimeOptions {
-        intra_threads: threads,
-        provider: provider(),
-        ..RuntimeOptions::default()
-    };
-    let t = Instant::now();
-    let mut b = match PolicyBundle::load(&dir, &options) {
-        Ok(b) => b,
+    let (mut b, load_s) = match load(&dir, threads) {
+        Ok(loaded) => loaded,
         Err(e) => {
             println!("{}", serde_json::json!({ "error": e.to_string() }));
             return;
         }
     };
-    let load_s = t.elapsed().as_secs_f64();
     let images = parity_input(b.image_len());
     let mut out = Vec::new();
     let ms = time_ms(iters, 2, || out = b.infer_normalized(&images, &[]).unwrap());
@@ -214,18 +219,12 @@ fn fast_path(threads: usize, iters: usize) -> Option<serde_json::Value> {
             return None;
         }
     }
-    let Ok(library) = srt_policy::runtime::find_library(None, Provider::OpenVinoBf16) else {
+    let Some(library) = srt_policy::runtime::find_openvino_build() else {
         println!(
             "  fastest path: no OpenVINO build of ONNX Runtime (policies/tools/setup.sh --openvino)"
         );
         return None;
     };
-    if !library.to_string_lossy().contains(".venv-openvino") {
-        println!(
-            "  fastest path: no OpenVINO build of ONNX Runtime (policies/tools/setup.sh --openvino)"
-        );
-        return None;
-    }
     let out = Command::new(std::env::current_exe().ok()?)
         .env("SRT_BENCH_CHILD", "fast")
         .env("SRT_ORT_DYLIB", &library)
@@ -289,20 +288,13 @@ fn act(threads: usize, iters: usize) {
         }
         None => println!("  the Python peers did not run (needs policies/tools/setup.sh --export)"),
     }
-    let options = RuntimeOptions {
-        intra_threads: threads,
-        provider: provider(),
-        ..RuntimeOptions::default()
-    };
-    let t = Instant::now();
-    let mut b = match PolicyBundle::load(&dir, &options) {
-        Ok(b) => b,
+    let (mut b, load_s) = match load(&dir, threads) {
+        Ok(loaded) => loaded,
         Err(e) => {
             println!("  ort: {e}");
             return;
         }
     };
-    let load_s = t.elapsed().as_secs_f64();
     let images = parity_input(b.image_len());
     let reference = read_f32(&dir.join("parity/actions.f32"));
     let mut out = Vec::new();
@@ -356,13 +348,8 @@ fn diffusion(threads: usize, iters: usize) {
     let Some(dir) = bundle("diffusion", "dp_paper") else {
         return;
     };
-    let options = RuntimeOptions {
-        intra_threads: threads,
-        provider: provider(),
-        ..RuntimeOptions::default()
-    };
-    let mut b = match PolicyBundle::load(&dir, &options) {
-        Ok(b) => b,
+    let (mut b, _) = match load(&dir, threads) {
+        Ok(loaded) => loaded,
         Err(e) => {
             println!("Diffusion Policy: {e}");
             return;

@@ -153,23 +153,22 @@ mod tests {
         let x0 = [0.3f32, -0.7, 0.1];
         let eps = [1.2f32, -0.4, 0.9];
         let t = 50;
-        let a = d.alphas_cumprod[t as usize];
-        let mut x: Vec<f32> = x0
-            .iter()
-            .zip(&eps)
-            .map(|(x, e)| (a.sqrt() * f64::from(*x) + (1.0 - a).sqrt() * f64::from(*e)) as f32)
-            .collect();
+        // x_t = √ᾱ x0 + √(1-ᾱ) ε.
+        let noised = |d: &Ddim| -> Vec<f32> {
+            let a = d.alphas_cumprod[t as usize];
+            x0.iter()
+                .zip(&eps)
+                .map(|(x, e)| (a.sqrt() * f64::from(*x) + (1.0 - a).sqrt() * f64::from(*e)) as f32)
+                .collect()
+        };
+        let mut x = noised(&d);
         d.step(&eps, t, &mut x, 1);
         for (got, want) in x.iter().zip(&x0) {
             assert!((got - want).abs() < 1e-5, "{got} vs {want}");
         }
         // The same through a sample-predicting network.
         let d = Ddim::new(&spec(Prediction::Sample));
-        let mut x: Vec<f32> = x0
-            .iter()
-            .zip(&eps)
-            .map(|(x, e)| (a.sqrt() * f64::from(*x) + (1.0 - a).sqrt() * f64::from(*e)) as f32)
-            .collect();
+        let mut x = noised(&d);
         d.step(&x0, t, &mut x, 1);
         for (got, want) in x.iter().zip(&x0) {
             assert!((got - want).abs() < 1e-5, "{got} vs {want}");

@@ -374,9 +374,19 @@ pub struct Manifest {
     pub runtime: RuntimeSpec,
 }
 
-/// A shape as written in manifests: `[1, 4, 3, 224, 224]`.
-fn shape_text(shape: &[i64]) -> String {
-    let dims: Vec<String> = shape.iter().map(i64::to_string).collect();
+/// A shape as written in manifests, `[1, 4, 3, 224, 224]`; a dynamic (negative) dimension
+/// of a graph shows as `?`.
+pub(crate) fn shape_text(shape: &[i64]) -> String {
+    let dims: Vec<String> = shape
+        .iter()
+        .map(|d| {
+            if *d < 0 {
+                "?".to_owned()
+            } else {
+                d.to_string()
+            }
+        })
+        .collect();
     format!("[{}]", dims.join(", "))
 }
 

@@ -231,6 +231,18 @@ impl SearchPlaces {
     }
 }
 
+/// The OpenVINO build's library in the project's `.venv-openvino/`, if `setup.sh
+/// --openvino` made one (for a process that must load that build and no other).
+pub fn find_openvino_build() -> Option<PathBuf> {
+    let places = SearchPlaces {
+        env: Vec::new(),
+        venvs: vec![".venv-openvino".to_owned()],
+        system_dirs: Vec::new(),
+        ..SearchPlaces::of_this_process(Provider::OpenVinoBf16)
+    };
+    find_library_in(None, &places).ok()
+}
+
 /// Finds the library for `provider` by the rules of the module docs; `explicit` is the
 /// config's path.
 pub fn find_library(explicit: Option<&Path>, provider: Provider) -> Result<PathBuf, RuntimeError> {

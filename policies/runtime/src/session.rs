@@ -8,7 +8,7 @@ use ort::session::builder::GraphOptimizationLevel;
 use ort::value::{TensorElementType, ValueType};
 
 use crate::error::BundleError;
-use crate::manifest::{DType, GraphSpec, TensorSpec};
+use crate::manifest::{DType, GraphSpec, TensorSpec, shape_text};
 use crate::runtime::{Provider, RuntimeError, RuntimeOptions, ensure_loaded};
 
 /// A loaded graph whose inputs and outputs match its manifest table.
@@ -36,20 +36,6 @@ fn dtype_of(t: TensorElementType) -> Option<DType> {
         TensorElementType::Int64 => Some(DType::Int64),
         _ => None,
     }
-}
-
-fn shape_text(shape: &[i64]) -> String {
-    let dims: Vec<String> = shape
-        .iter()
-        .map(|d| {
-            if *d < 0 {
-                "?".to_owned()
-            } else {
-                d.to_string()
-            }
-        })
-        .collect();
-    format!("[{}]", dims.join(", "))
 }
 
 /// Checks one side (inputs or outputs) of the graph against the manifest's list.
