@@ -5,6 +5,12 @@
 //!
 //! For headless data generation, step the simulation directly instead (as fast as possible,
 //! and fully deterministic); this wrapper is for the GUI.
+//!
+//! A task simulation can also hand out copies of itself ([`SnapshotHandle`]): a
+//! [`SnapshotHandle::request`] is answered at the next state publication with a clone of the
+//! [`Simulator`] stamped like that state, which a scripted policy
+//! ([`crate::scripted_policy`]) queries on another thread. The simulation thread only pays
+//! for the clone.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
@@ -34,6 +40,11 @@ pub trait SimulationCore: Send + 'static {
     fn state(&mut self, measured_at: Timestamp) -> RobotState;
     /// What the cameras would see now, if this core has a scene to show.
     fn render_input(&self) -> Option<RenderInput> {
+        None
+    }
+    /// A copy of the whole simulation (it steps exactly as this one would), if this core is
+    /// one.
+    fn snapshot(&self) -> Option<Simulator> {
         None
     }
 }
@@ -82,6 +93,9 @@ impl SimulationCore for TaskSimulation {
             views: camera_views(robot, &self.rig),
         })
     }
+    fn snapshot(&self) -> Option<Simulator> {
+        Some(self.simulator.clone())
+    }
 }
 
 /// Settings of the real-time backend.
@@ -124,6 +138,47 @@ struct Shared {
     /// Why the thread ended, if it ended on its own.
     ended: Mutex<Option<String>>,
     overruns: AtomicU64,
+    /// Whether a snapshot is wanted at the next state publication.
+    snapshot_requested: AtomicBool,
+    /// The newest snapshot, stamped like the state published with it.
+    snapshot: Mutex<Option<(Simulator, Timestamp)>>,
+}
+
+/// Asks the simulation thread for copies of the simulation, from any thread: cloneable and
+/// `Send`, obtainable before the backend is boxed as a [`RobotBackend`]. Never blocks beyond
+/// a short mutex hold.
+#[derive(Clone)]
+pub struct SnapshotHandle {
+    shared: Arc<Shared>,
+}
+
+impl SnapshotHandle {
+    /// Asks for a snapshot at the next state publication (at most one state period away).
+    /// Requests made before it is taken merge into one.
+    pub fn request(&self) {
+        self.shared
+            .snapshot_requested
+            .store(true, Ordering::Release);
+    }
+
+    /// The newest snapshot, if one arrived since the last take, with the console-clock time
+    /// of its instant: the same stamp as the state published with it (its `received_at`), so
+    /// the state's measured poses are the snapshot's. A simulation without a scene (a bare
+    /// robot) never answers.
+    pub fn take(&self) -> Option<(Simulator, Timestamp)> {
+        lock(&self.shared.snapshot).take()
+    }
+}
+
+impl std::fmt::Debug for SnapshotHandle {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SnapshotHandle")
+            .field(
+                "requested",
+                &self.shared.snapshot_requested.load(Ordering::Relaxed),
+            )
+            .finish_non_exhaustive()
+    }
 }
 
 /// The simulator behind the [`RobotBackend`] trait, stepping in real time on its own thread.
@@ -174,6 +229,8 @@ impl SimBackend {
             stop: AtomicBool::new(false),
             ended: Mutex::new(None),
             overruns: AtomicU64::new(0),
+            snapshot_requested: AtomicBool::new(false),
+            snapshot: Mutex::new(None),
         });
         let render_thread = if config.camera_fps > 0.0 && core.render_input().is_some() {
             let render_shared = Arc::clone(&shared);
@@ -218,6 +275,23 @@ impl SimBackend {
                 shared: Arc::clone(&self.shared),
             })
             .collect()
+    }
+
+    /// A handle that requests and takes snapshots from any thread (see [`SnapshotHandle`]).
+    pub fn snapshot_handle(&self) -> SnapshotHandle {
+        SnapshotHandle {
+            shared: Arc::clone(&self.shared),
+        }
+    }
+
+    /// Asks for a snapshot at the next state publication; see [`SnapshotHandle::request`].
+    pub fn request_snapshot(&self) {
+        self.snapshot_handle().request();
+    }
+
+    /// The newest snapshot and its stamp; see [`SnapshotHandle::take`].
+    pub fn take_snapshot(&self) -> Option<(Simulator, Timestamp)> {
+        lock(&self.shared.snapshot).take()
     }
 
     /// How many times the simulation fell too far behind the clock and skipped ahead.
@@ -284,9 +358,16 @@ fn run<C: SimulationCore>(
             core.step();
             sim_time_s += step_s;
             if sim_time_s + 1e-9 >= next_publish_s {
-                let state = core.state(start.add_secs_f64(sim_time_s));
+                let stamp = start.add_secs_f64(sim_time_s);
+                let state = core.state(stamp);
                 *lock(&shared.latest) = Some(state);
                 next_publish_s = sim_time_s + config.state_period_s;
+                // With the state, so that the snapshot's measured poses are the state's.
+                if shared.snapshot_requested.swap(false, Ordering::AcqRel)
+                    && let Some(simulator) = core.snapshot()
+                {
+                    *lock(&shared.snapshot) = Some((simulator, stamp));
+                }
             }
             if sim_time_s + 1e-9 >= next_capture_s {
                 // Only the capture is taken here; rendering happens on its own thread.
@@ -472,6 +553,96 @@ mod tests {
             })
             .unwrap_err();
         assert!(matches!(e, BackendError::Disconnected { .. }), "{e}");
+    }
+
+    fn tissue_simulation() -> TaskSimulation {
+        let spec = crate::tasks::TaskSpec::default_for(crate::tasks::Task::TissueLift).unwrap();
+        TaskSimulation {
+            simulator: Simulator::new(RobotConfig::with_preset(ErrorPreset::Ideal, 2), &spec, 2)
+                .unwrap(),
+            rig: CameraRigConfig::default(),
+        }
+    }
+
+    fn no_cameras() -> SimBackendConfig {
+        SimBackendConfig {
+            camera_fps: 0.0,
+            ..SimBackendConfig::default()
+        }
+    }
+
+    /// Advances the clock in steps shorter than a state period until a snapshot arrives;
+    /// afterwards the clock stands still, so no later state can be published.
+    fn advance_until_snapshot(
+        handle: &SnapshotHandle,
+        clock: &ManualClock,
+    ) -> (Simulator, Timestamp) {
+        for _ in 0..2000 {
+            clock.advance_s(0.002);
+            for _ in 0..50 {
+                if let Some(snapshot) = handle.take() {
+                    return snapshot;
+                }
+                std::thread::sleep(Duration::from_micros(200));
+            }
+        }
+        panic!("no snapshot arrived");
+    }
+
+    #[test]
+    fn a_requested_snapshot_arrives_stamped_like_its_state() {
+        fn send_and_clone<T: Send + Sync + Clone + 'static>(_: &T) {}
+        let clock = Arc::new(ManualClock::new(Timestamp::from_nanos(0)));
+        let mut backend =
+            SimBackend::start(tissue_simulation(), clock.clone(), no_cameras()).unwrap();
+        let handle = backend.snapshot_handle();
+        send_and_clone(&handle);
+        advance_until(&mut backend, &clock, |s| s.received_at.as_secs_f64() > 0.1);
+        assert!(backend.take_snapshot().is_none(), "nothing was requested");
+
+        // Requested and taken on another thread, as the console's inference thread does.
+        let requester = handle.clone();
+        let asked = std::thread::spawn(move || requester.request());
+        asked.join().unwrap();
+        let (snapshot, stamp) = advance_until_snapshot(&handle, &clock);
+        let state = backend
+            .latest_state()
+            .unwrap()
+            .expect("the snapshot's state");
+        assert_eq!(state.received_at, stamp);
+        for arm in ArmId::ALL {
+            let measured = snapshot.robot().measured_camera_from_tool(arm);
+            let published = state.arms.get(arm).measured_camera_from_tool;
+            assert!(
+                translation_distance_m(&measured, &published) < 1e-12,
+                "{arm}"
+            );
+        }
+        // One request, one answer.
+        clock.advance_s(0.05);
+        std::thread::sleep(Duration::from_millis(50));
+        assert!(handle.take().is_none());
+
+        // A later request is answered later.
+        backend.request_snapshot();
+        let (later, later_stamp) = advance_until_snapshot(&handle, &clock);
+        // Stamps are the console's clock at the snapshot's simulated instant.
+        let simulated = later.time_s() - snapshot.time_s();
+        let stamped = later_stamp.as_secs_f64() - stamp.as_secs_f64();
+        assert!(simulated > 0.0, "{simulated}");
+        assert!(
+            (simulated - stamped).abs() < 1e-6,
+            "simulated {simulated} s apart, stamped {stamped} s apart"
+        );
+    }
+
+    #[test]
+    fn a_bare_robot_makes_no_snapshots() {
+        let clock = Arc::new(ManualClock::new(Timestamp::from_nanos(0)));
+        let mut backend = SimBackend::start(robot(), clock.clone(), no_cameras()).unwrap();
+        backend.request_snapshot();
+        advance_until(&mut backend, &clock, |s| s.received_at.as_secs_f64() > 0.1);
+        assert!(backend.take_snapshot().is_none());
     }
 
     #[test]

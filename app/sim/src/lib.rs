@@ -17,5 +17,6 @@ pub mod render;
 pub mod repeatability;
 pub mod robot;
 pub mod scene;
+pub mod scripted_policy;
 pub mod simulator;
 pub mod tasks;
