@@ -1,6 +1,7 @@
 //! `srt-console`: the operator console for supervised surgical autonomy on the dVRK.
 //!
-//! Subcommands run the console's headless tools; the GUI arrives with the console issue.
+//! With no subcommand it opens the console on the built-in simulator (`--headless` runs the
+//! same pipeline without a window); subcommands run the console's headless tools.
 
 use std::process::ExitCode;
 
@@ -11,16 +12,20 @@ use srt_sim::error_model::ErrorPreset;
 use srt_sim::model::RobotModel;
 use srt_sim::repeatability::{self, RepeatabilityConfig};
 
+mod console_cmd;
 mod render_cmd;
 
 /// SRT Console: record, label, and run imitation-learning policies on the dVRK under
-/// supervision.
+/// supervision. With no subcommand, opens the console on the built-in simulator.
 #[derive(Debug, Parser)]
 #[command(name = "srt-console", version, about)]
 struct Cli {
-    /// What to run.
+    /// What to run (default: the console).
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
+    /// The console's options.
+    #[command(flatten)]
+    console: console_cmd::ConsoleArgs,
 }
 
 #[derive(Debug, Subcommand)]
@@ -52,7 +57,10 @@ enum Command {
 }
 
 fn run(cli: Cli) -> Result<()> {
-    match cli.command {
+    let Some(command) = cli.command else {
+        return console_cmd::run(&cli.console);
+    };
+    match command {
         Command::Render(args) => render_cmd::run(&args),
         Command::Repeatability {
             json,

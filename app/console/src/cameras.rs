@@ -1,0 +1,136 @@
+//! The camera thread `srt-cameras`: polls every camera source, keeps each one's newest frame
+//! for the GUI and inference, records capture times for the control loop's freshness check,
+//! and measures each feed's frame rate. A camera that stops is reported, not fatal.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use srt_core::camera::{CameraFrame, CameraId, CameraSource};
+use srt_core::time::{Clock, Timestamp};
+
+use crate::bus::{CameraTimes, index_of, lock};
+
+/// One feed as the GUI and inference see it.
+#[derive(Debug, Clone, Default)]
+pub struct FeedState {
+    /// The newest frame.
+    pub frame: Option<CameraFrame>,
+    /// Frames per second over the last second or so.
+    pub fps: f64,
+    /// Why the camera stopped or its frames were refused, if so.
+    pub error: Option<String>,
+    /// Frames received.
+    pub frames: u64,
+    /// Frames refused (bad size).
+    pub refused: u64,
+}
+
+/// The newest state of every feed, in [`CameraId::ALL`] order.
+#[derive(Debug, Default)]
+pub struct Feeds {
+    feeds: [Mutex<FeedState>; 4],
+}
+
+impl Feeds {
+    /// A copy of one feed's state (frames share their pixels).
+    pub fn get(&self, camera: CameraId) -> FeedState {
+        lock(&self.feeds[index_of(camera)]).clone()
+    }
+
+    /// The newest frame of `camera`.
+    pub fn frame(&self, camera: CameraId) -> Option<CameraFrame> {
+        lock(&self.feeds[index_of(camera)]).frame.clone()
+    }
+
+    fn update(&self, camera: CameraId, f: impl FnOnce(&mut FeedState)) {
+        f(&mut lock(&self.feeds[index_of(camera)]));
+    }
+}
+
+/// The running camera thread.
+pub struct CameraThread {
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl CameraThread {
+    /// Stops polling and waits for the thread.
+    pub fn stop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for CameraThread {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+/// Polls `sources` every `poll_period` on the thread `srt-cameras`.
+pub fn spawn(
+    mut sources: Vec<Box<dyn CameraSource>>,
+    feeds: Arc<Feeds>,
+    times: Arc<CameraTimes>,
+    clock: Arc<dyn Clock>,
+    poll_period: Duration,
+) -> std::io::Result<CameraThread> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let thread_stop = Arc::clone(&stop);
+    let thread = std::thread::Builder::new()
+        .name("srt-cameras".to_owned())
+        .spawn(move || {
+            // Arrival times of recent frames per camera, for the rate.
+            let mut arrivals: Vec<Vec<Timestamp>> = vec![Vec::new(); sources.len()];
+            while !thread_stop.load(Ordering::Relaxed) {
+                for (i, source) in sources.iter_mut().enumerate() {
+                    let camera = source.camera();
+                    match source.latest() {
+                        Ok(Some(frame)) => match frame.validate() {
+                            Ok(()) => {
+                                let now = clock.now();
+                                let recent = &mut arrivals[i];
+                                recent.push(now);
+                                recent.retain(|t| now.seconds_since(*t) <= 1.0);
+                                let fps = if recent.len() >= 2 {
+                                    let span = now.seconds_since(recent[0]);
+                                    if span > 0.0 {
+                                        (recent.len() - 1) as f64 / span
+                                    } else {
+                                        0.0
+                                    }
+                                } else {
+                                    0.0
+                                };
+                                times.record(camera, frame.captured_at);
+                                feeds.update(camera, |f| {
+                                    f.frame = Some(frame);
+                                    f.fps = fps;
+                                    f.error = None;
+                                    f.frames += 1;
+                                });
+                            }
+                            Err(e) => feeds.update(camera, |f| {
+                                f.refused += 1;
+                                f.error = Some(e.to_string());
+                            }),
+                        },
+                        Ok(None) => {}
+                        Err(e) => feeds.update(camera, |f| {
+                            f.error = Some(e.to_string());
+                            f.fps = 0.0;
+                        }),
+                    }
+                }
+                std::thread::sleep(poll_period);
+            }
+        })?;
+    Ok(CameraThread {
+        stop,
+        thread: Some(thread),
+    })
+}

@@ -1,0 +1,693 @@
+//! The operator's screen. It renders snapshots of the control loop, the cameras and
+//! inference, and sends requests; it holds no safety authority. The deadman sources it owns
+//! (the space bar and the on-screen hold control) are sent as heartbeats every frame, so a
+//! frozen GUI stops motion by itself.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::mpsc::{self, Receiver, TryRecvError};
+
+use egui::{ColorImage, TextureHandle, TextureOptions, Ui, vec2};
+use srt_core::backend::ArmCommand;
+use srt_core::camera::CameraId;
+use srt_core::frames::{ArmId, Bimanual, Pose};
+use srt_core::representation::ActionRepresentation;
+use srt_core::safety::{DeadmanSample, DeadmanSource, GateState, Request};
+use srt_core::time::Timestamp;
+use srt_sim::tasks::Task;
+use srt_widgets::{
+    ArmAction, ArmControls, ArmPanel, ArmRequest, CameraFeed, ChunkPath, DeadmanIndicator,
+    EventLog, FeedImage, FeedLayers, FeedOverlay, FeedProjection, HoldButton, LatencyStats, Picker,
+    PolicyCard, PolicySummary, StateBanner, theme,
+};
+
+use crate::control::{ControlMessage, ControlSnapshot};
+use crate::inference::{DisplayChunk, InferenceStatus, PolicySource};
+use crate::pipeline::{Pipeline, PipelineSettings, find_bundles};
+use crate::session_log::SessionLog;
+
+/// One entry of the policy picker.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PolicyEntry {
+    /// Shown in the picker.
+    pub label: String,
+    /// What loading it means.
+    pub source: PolicyEntrySource,
+}
+
+/// Where a picker entry comes from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PolicyEntrySource {
+    /// The scripted expert of the current task.
+    Scripted,
+    /// A bundle directory.
+    Bundle(PathBuf),
+}
+
+/// GUI timing, for the frame-time benchmark.
+#[derive(Debug, Clone, Default)]
+pub struct FrameTimes {
+    /// Recent `ui` durations, seconds (up to 1000).
+    pub recent_s: std::collections::VecDeque<f64>,
+}
+
+/// The console's screen and what it owns.
+pub struct ConsoleApp {
+    settings: PipelineSettings,
+    log: SessionLog,
+    pipeline: Option<Pipeline>,
+    switching: Option<Receiver<Result<Pipeline, String>>>,
+    startup_error: Option<String>,
+    task: Task,
+    representation: ActionRepresentation,
+    policies: Vec<PolicyEntry>,
+    policy_index: usize,
+    /// What was last asked of inference, to reload only on a change.
+    requested: Option<PolicySource>,
+    textures: [Option<(TextureHandle, u64)>; 4],
+    layers: FeedLayers,
+    on_screen_held: bool,
+    event_filter: String,
+    message_error: Option<String>,
+    /// GUI frame durations.
+    pub frame_times: FrameTimes,
+}
+
+const TASKS: [Task; 3] = Task::ALL;
+
+impl ConsoleApp {
+    /// A console over `pipeline` (already started for `task`), logging to `log`.
+    pub fn new(
+        settings: PipelineSettings,
+        log: SessionLog,
+        pipeline: Result<Pipeline, String>,
+        task: Task,
+        extra_policy_dirs: &[PathBuf],
+    ) -> ConsoleApp {
+        let mut dirs = settings.config.policies.dirs.clone();
+        dirs.extend(extra_policy_dirs.iter().cloned());
+        let mut policies = vec![PolicyEntry {
+            label: "Scripted expert (simulator)".to_owned(),
+            source: PolicyEntrySource::Scripted,
+        }];
+        for dir in find_bundles(&dirs) {
+            let name = dir
+                .file_name()
+                .map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into());
+            policies.push(PolicyEntry {
+                label: format!("Bundle: {name}"),
+                source: PolicyEntrySource::Bundle(dir),
+            });
+        }
+        let (pipeline, startup_error) = match pipeline {
+            Ok(p) => (Some(p), None),
+            Err(e) => (None, Some(e)),
+        };
+        log.note(format!("console started on task {}", task.id()));
+        ConsoleApp {
+            representation: settings.config.console.representation,
+            settings,
+            log,
+            pipeline,
+            switching: None,
+            startup_error,
+            task,
+            policies,
+            policy_index: 0,
+            requested: None,
+            textures: Default::default(),
+            layers: FeedLayers::default(),
+            on_screen_held: false,
+            event_filter: String::new(),
+            message_error: None,
+            frame_times: FrameTimes::default(),
+        }
+    }
+
+    /// The running pipeline, if any.
+    pub fn pipeline(&self) -> Option<&Pipeline> {
+        self.pipeline.as_ref()
+    }
+
+    /// The session log.
+    pub fn log(&self) -> &SessionLog {
+        &self.log
+    }
+
+    /// Selects the policy entry whose label contains `text` (for command-line choices).
+    pub fn select_policy(&mut self, text: &str) -> bool {
+        match self.policies.iter().position(|p| p.label.contains(text)) {
+            Some(i) => {
+                self.policy_index = i;
+                true
+            }
+            None => false,
+        }
+    }
+
+    fn send(&mut self, message: ControlMessage) {
+        if let Some(p) = &self.pipeline
+            && let Err(e) = p.control.send(message)
+        {
+            self.message_error = Some(e.to_string());
+        }
+    }
+
+    fn now(&self) -> Timestamp {
+        self.settings.clock.now()
+    }
+
+    fn selected_source(&self) -> PolicySource {
+        match self.policies.get(self.policy_index).map(|p| &p.source) {
+            Some(PolicyEntrySource::Bundle(dir)) => PolicySource::Bundle { dir: dir.clone() },
+            _ => PolicySource::Scripted {
+                representation: self.representation,
+            },
+        }
+    }
+
+    /// Loads the selected policy into inference when the selection changed.
+    fn sync_policy(&mut self, engaged: bool) {
+        if engaged {
+            return;
+        }
+        let wanted = self.selected_source();
+        if self.requested.as_ref() != Some(&wanted)
+            && let Some(p) = &self.pipeline
+        {
+            self.log.note(format!("loading policy {wanted:?}"));
+            p.inference.load(wanted.clone());
+            self.requested = Some(wanted);
+        }
+    }
+
+    fn switch_task(&mut self, task: Task) {
+        if self.switching.is_some() || task == self.task {
+            return;
+        }
+        self.log.note(format!("switching task to {}", task.id()));
+        let (tx, rx) = mpsc::sync_channel(1);
+        let settings = self.settings.clone();
+        // Building a scene takes a moment; the old pipeline keeps running meanwhile.
+        let spawned = std::thread::Builder::new()
+            .name("srt-task-switch".to_owned())
+            .spawn(move || {
+                let result = Pipeline::start_simulator(&settings, task).map_err(|e| format!("{e}"));
+                let _ = tx.send(result);
+            });
+        match spawned {
+            Ok(_) => {
+                self.switching = Some(rx);
+                self.task = task;
+            }
+            Err(e) => self.startup_error = Some(format!("cannot switch task: {e}")),
+        }
+    }
+
+    fn poll_switch(&mut self) {
+        let Some(rx) = &self.switching else { return };
+        match rx.try_recv() {
+            Ok(Ok(pipeline)) => {
+                if let Some(old) = self.pipeline.replace(pipeline) {
+                    // Joining the old threads may take a query's time: not on the GUI thread.
+                    let _ = std::thread::Builder::new()
+                        .name("srt-pipeline-drop".to_owned())
+                        .spawn(move || drop(old));
+                }
+                self.textures = Default::default();
+                self.requested = None;
+                self.switching = None;
+                self.startup_error = None;
+            }
+            Ok(Err(e)) => {
+                self.startup_error = Some(e);
+                self.switching = None;
+            }
+            Err(TryRecvError::Empty) => {}
+            Err(TryRecvError::Disconnected) => self.switching = None,
+        }
+    }
+
+    fn upload_textures(&mut self, ui: &Ui) {
+        let Some(p) = &self.pipeline else { return };
+        for (i, camera) in CameraId::ALL.into_iter().enumerate() {
+            let Some(frame) = p.feeds.frame(camera) else {
+                continue;
+            };
+            if self.textures[i]
+                .as_ref()
+                .is_some_and(|(_, seq)| *seq == frame.sequence)
+            {
+                continue;
+            }
+            let size = [frame.width_px as usize, frame.height_px as usize];
+            let image = match frame.format {
+                srt_core::camera::PixelFormat::Rgb8 => ColorImage::from_rgb(size, &frame.pixels),
+                srt_core::camera::PixelFormat::Rgba8 => {
+                    ColorImage::from_rgba_unmultiplied(size, &frame.pixels)
+                }
+            };
+            match &mut self.textures[i] {
+                Some((texture, seq)) => {
+                    texture.set(image, TextureOptions::LINEAR);
+                    *seq = frame.sequence;
+                }
+                None => {
+                    let texture =
+                        ui.ctx()
+                            .load_texture(camera.feature_name(), image, TextureOptions::LINEAR);
+                    self.textures[i] = Some((texture, frame.sequence));
+                }
+            }
+        }
+    }
+
+    /// Draws one frame of the console.
+    pub fn ui(&mut self, ui: &mut Ui) {
+        let started = std::time::Instant::now();
+        theme::apply(ui.ctx());
+        self.poll_switch();
+        // Live video: always draw the next frame.
+        ui.ctx().request_repaint();
+        self.upload_textures(ui);
+
+        let snapshot: Option<Arc<ControlSnapshot>> =
+            self.pipeline.as_ref().map(|p| p.control.snapshot());
+        let status: InferenceStatus = self
+            .pipeline
+            .as_ref()
+            .map(|p| p.inference.status())
+            .unwrap_or_default();
+        let state = snapshot
+            .as_ref()
+            .map_or(GateState::Disconnected, |s| s.gate.state);
+        let engaged = matches!(
+            state,
+            GateState::Armed | GateState::Running | GateState::Holding
+        );
+        self.sync_policy(engaged);
+
+        // The keyboard deadman: the space bar, unless a text field has the keyboard.
+        let typing = ui.ctx().text_edit_focused();
+        let space_held = !typing && ui.input(|i| i.key_down(egui::Key::Space));
+        if !typing {
+            // The space bar is the deadman, never a click on whichever button has focus.
+            ui.input_mut(|i| i.consume_key(egui::Modifiers::NONE, egui::Key::Space));
+        }
+
+        egui::Panel::top("banner").show(ui, |ui| self.top_bar(ui, snapshot.as_deref(), &status));
+        egui::Panel::left("setup")
+            .resizable(true)
+            .default_size(300.0)
+            .show(ui, |ui| {
+                self.setup_panel(ui, engaged, snapshot.as_deref(), &status)
+            });
+        egui::Panel::right("arms")
+            .resizable(true)
+            .default_size(260.0)
+            .show(ui, |ui| self.arms_panel(ui, snapshot.as_deref()));
+        egui::Panel::bottom("log")
+            .resizable(true)
+            .default_size(150.0)
+            .show(ui, |ui| self.log_panel(ui, snapshot.as_deref()));
+        egui::CentralPanel::default().show(ui, |ui| {
+            self.feeds(ui, snapshot.as_deref(), &status);
+        });
+
+        // Heartbeats for the sources this screen owns, every frame, held or not.
+        let now = self.now();
+        let samples = [
+            DeadmanSample {
+                source: DeadmanSource::Keyboard,
+                held: space_held,
+                sampled_at: now,
+            },
+            DeadmanSample {
+                source: DeadmanSource::OnScreen,
+                held: self.on_screen_held,
+                sampled_at: now,
+            },
+        ];
+        for sample in samples {
+            self.send(ControlMessage::Deadman(sample));
+        }
+        let times = &mut self.frame_times.recent_s;
+        if times.len() >= 1000 {
+            times.pop_front();
+        }
+        times.push_back(started.elapsed().as_secs_f64());
+    }
+
+    fn top_bar(
+        &mut self,
+        ui: &mut Ui,
+        snapshot: Option<&ControlSnapshot>,
+        status: &InferenceStatus,
+    ) {
+        let Some(snapshot) = snapshot else {
+            ui.heading(
+                self.startup_error
+                    .as_deref()
+                    .unwrap_or("Starting the simulator…"),
+            );
+            return;
+        };
+        let mut acknowledge = false;
+        StateBanner::new(&snapshot.gate)
+            .acknowledge(&mut acknowledge)
+            .ui(ui);
+        if acknowledge {
+            self.send(ControlMessage::Gate(Request::AcknowledgeFault));
+        }
+        ui.horizontal(|ui| {
+            let arm_enabled = if snapshot.gate.state != GateState::Idle {
+                Err(format!(
+                    "arming needs Idle; the state is {}",
+                    snapshot.gate.state
+                ))
+            } else if let Some(reason) = &status.rejected {
+                Err(format!("the selected policy was rejected: {reason}"))
+            } else if status.loading.is_some() {
+                Err("the policy is still loading".to_owned())
+            } else if status.loaded.is_none() {
+                Err("no policy is loaded".to_owned())
+            } else {
+                Ok(())
+            };
+            let mut request = None;
+            ArmControls::new(snapshot.gate.state)
+                .arm_enabled(arm_enabled)
+                .request(&mut request)
+                .ui(ui);
+            match request {
+                Some(ArmRequest::Arm) => {
+                    if let Some(loaded) = &status.loaded {
+                        self.send(ControlMessage::SetExecution(loaded.execution));
+                        self.send(ControlMessage::Gate(Request::Arm(loaded.info.clone())));
+                    }
+                }
+                Some(ArmRequest::Disarm) => self.send(ControlMessage::Gate(Request::Disarm)),
+                Some(ArmRequest::Stop) => self.send(ControlMessage::Gate(Request::EmergencyStop)),
+                None => {}
+            }
+            ui.separator();
+            DeadmanIndicator::new(&snapshot.gate.deadman_sources, snapshot.gate.deadman_held)
+                .ui(ui);
+            ui.separator();
+            HoldButton::new(&mut self.on_screen_held)
+                .size(vec2(180.0, 44.0))
+                .ui(ui);
+            if let Some(e) = &self.message_error {
+                ui.colored_label(theme::ERROR, e);
+            }
+        });
+    }
+
+    fn setup_panel(
+        &mut self,
+        ui: &mut Ui,
+        engaged: bool,
+        snapshot: Option<&ControlSnapshot>,
+        status: &InferenceStatus,
+    ) {
+        ui.heading("Task");
+        let labels: Vec<String> = TASKS.iter().map(|t| t.label().to_owned()).collect();
+        let mut task_index = TASKS.iter().position(|t| *t == self.task).unwrap_or(0);
+        let lock_task = if engaged {
+            Some("disarm to change the task")
+        } else if self.switching.is_some() {
+            Some("building the scene…")
+        } else {
+            None
+        };
+        Picker::new("Task", &labels, &mut task_index)
+            .locked(lock_task)
+            .ui(ui);
+        if let Some(task) = TASKS.get(task_index).copied()
+            && task != self.task
+            && !engaged
+        {
+            self.switch_task(task);
+        }
+
+        ui.add_space(8.0);
+        ui.heading("Policy");
+        let labels: Vec<String> = self.policies.iter().map(|p| p.label.clone()).collect();
+        let mut index = self.policy_index;
+        Picker::new("Policy", &labels, &mut index)
+            .locked(engaged.then_some("disarm to change the policy"))
+            .ui(ui);
+        self.policy_index = index;
+
+        let rep_labels: Vec<String> = ActionRepresentation::ALL
+            .iter()
+            .map(|r| r.label().to_owned())
+            .collect();
+        let fixed_by = status
+            .loaded
+            .as_ref()
+            .filter(|d| d.representation_fixed)
+            .map(|d| {
+                format!(
+                    "fixed by bundle `{}`: a trained policy's outputs only mean something in the representation it was trained in",
+                    d.info.name
+                )
+            });
+        let shown = status
+            .loaded
+            .as_ref()
+            .filter(|d| d.representation_fixed)
+            .map_or(self.representation, |d| d.info.representation);
+        let mut rep_index = ActionRepresentation::ALL
+            .iter()
+            .position(|r| *r == shown)
+            .unwrap_or(0);
+        let lock_reason =
+            fixed_by.or_else(|| engaged.then(|| "disarm to change the representation".to_owned()));
+        Picker::new("Action representation", &rep_labels, &mut rep_index)
+            .locked(lock_reason.as_deref())
+            .ui(ui);
+        if lock_reason.is_none()
+            && let Some(r) = ActionRepresentation::ALL.get(rep_index)
+        {
+            self.representation = *r;
+        }
+
+        ui.add_space(8.0);
+        if let Some(loaded) = &status.loaded {
+            let summary = PolicySummary {
+                name: loaded.info.name.clone(),
+                kind: loaded.kind.clone(),
+                task: loaded.task.clone(),
+                representation: loaded.info.representation,
+                cameras: loaded
+                    .info
+                    .cameras
+                    .iter()
+                    .map(|c| c.label().to_owned())
+                    .collect(),
+                chunk_len: loaded.chunk_len,
+                fps: loaded.fps,
+                provenance: loaded.provenance.clone(),
+                rejected: None,
+            };
+            let latency = (status.latency.queries > 0).then_some(LatencyStats {
+                median_ms: status.latency.median_ms,
+                p95_ms: status.latency.p95_ms,
+                queries: status.latency.queries,
+            });
+            PolicyCard::new(&summary).latency(latency).ui(ui);
+            if loaded.task != self.task.id() {
+                ui.colored_label(
+                    theme::WARNING,
+                    format!(
+                        "trained for {}, but the scene is {}",
+                        loaded.task,
+                        self.task.id()
+                    ),
+                );
+            }
+            if let Some(phase) = &status.phase {
+                ui.label(format!("expert phase: {phase}"));
+            }
+        } else if let Some(reason) = &status.rejected {
+            ui.colored_label(
+                theme::ERROR,
+                format!("Rejected, cannot be armed:\n{reason}"),
+            );
+        } else if let Some(what) = &status.loading {
+            ui.label(format!("Loading {what}…"));
+        }
+        if let Some(why) = &status.waiting_for {
+            ui.colored_label(theme::WARNING, why);
+        }
+
+        ui.add_space(8.0);
+        ui.heading("Overlays");
+        ui.checkbox(&mut self.layers.predicted, "Predicted chunks");
+        ui.checkbox(&mut self.layers.executing, "Executing target");
+        ui.checkbox(&mut self.layers.tool_axes, "Tool axes");
+        ui.checkbox(&mut self.layers.ghosts, "Chunk history");
+
+        if let Some(s) = snapshot {
+            ui.add_space(8.0);
+            ui.heading("Control loop");
+            let mut lateness: Vec<f64> = s.stats.recent_lateness_s.iter().copied().collect();
+            lateness.sort_by(f64::total_cmp);
+            let p99 = lateness
+                .get(((lateness.len() as f64) * 0.99) as usize)
+                .or(lateness.last())
+                .copied()
+                .unwrap_or(0.0);
+            ui.label(format!(
+                "{} ticks, p99 lateness {:.2} ms, {} overruns",
+                s.stats.ticks,
+                p99 * 1e3,
+                s.stats.overruns
+            ));
+            ui.label(format!(
+                "{} servo, {} hold commands; {} chunk(s) queued",
+                s.servo_commands,
+                s.hold_commands,
+                s.chunks.len()
+            ));
+            if let Some(e) = &s.backend_error {
+                ui.colored_label(theme::ERROR, e);
+            }
+        }
+        if let Some(path) = self.log.path() {
+            ui.small(format!("session log: {}", path.display()));
+        }
+    }
+
+    fn arms_panel(&mut self, ui: &mut Ui, snapshot: Option<&ControlSnapshot>) {
+        let mut actions = Vec::new();
+        let now = self.now();
+        for arm in ArmId::ALL {
+            let state = snapshot
+                .and_then(|s| s.robot.as_ref())
+                .map(|r| r.arms.get(arm));
+            let age_s = state.map(|a| now.seconds_since(a.measured_at));
+            ArmPanel::new(arm, state)
+                .age_s(age_s)
+                .actions(&mut actions)
+                .ui(ui);
+            ui.add_space(8.0);
+        }
+        for action in actions {
+            let (arm, command) = match action {
+                ArmAction::Enable(arm) => (arm, ArmCommand::Enable),
+                ArmAction::Home(arm) => (arm, ArmCommand::Home),
+            };
+            self.send(ControlMessage::Arm { arm, command });
+        }
+    }
+
+    fn log_panel(&mut self, ui: &mut Ui, snapshot: Option<&ControlSnapshot>) {
+        let recent = self.log.recent();
+        let events: Vec<_> = crate::bus::lock(&recent).events.iter().cloned().collect();
+        if let Some(s) = snapshot
+            && s.dropped_events > 0
+        {
+            ui.colored_label(
+                theme::WARNING,
+                format!(
+                    "{} events not logged (the log fell behind)",
+                    s.dropped_events
+                ),
+            );
+        }
+        EventLog::new(&events).filter(&mut self.event_filter).ui(ui);
+    }
+
+    fn feeds(&mut self, ui: &mut Ui, snapshot: Option<&ControlSnapshot>, status: &InferenceStatus) {
+        let now = self.now();
+        let paths = |chunk: &DisplayChunk| -> Vec<ChunkPath> {
+            ArmId::ALL
+                .into_iter()
+                .map(|arm| ChunkPath {
+                    arm,
+                    camera_from_tool: chunk
+                        .targets
+                        .iter()
+                        .map(|t| t.get(arm).camera_from_tool)
+                        .collect(),
+                    age_s: now.seconds_since(chunk.observed_at).max(0.0),
+                })
+                .collect()
+        };
+        let predicted: Vec<ChunkPath> = status.latest.as_ref().map(&paths).unwrap_or_default();
+        let ghosts: Vec<ChunkPath> = status.ghosts.iter().flat_map(&paths).collect();
+        let executing = snapshot.and_then(|s| s.executing.map(|e| e.target));
+        let tools: Option<Bimanual<Pose>> = snapshot
+            .and_then(|s| s.robot.as_ref())
+            .map(srt_core::backend::RobotState::measured_poses);
+        let available = ui.available_size();
+        let cell = vec2(
+            (available.x - 8.0).max(64.0) / 2.0,
+            (available.y - 8.0).max(48.0) / 2.0,
+        );
+        let feeds_state: Vec<_> = CameraId::ALL
+            .into_iter()
+            .map(|c| {
+                self.pipeline
+                    .as_ref()
+                    .map(|p| p.feeds.get(c))
+                    .unwrap_or_default()
+            })
+            .collect();
+        egui::Grid::new("feeds")
+            .spacing(vec2(8.0, 8.0))
+            .show(ui, |ui| {
+                for (i, camera) in CameraId::ALL.into_iter().enumerate() {
+                    let feed = &feeds_state[i];
+                    let image = self.textures[i].as_ref().map(|(t, _)| FeedImage {
+                        texture: t.id(),
+                        size_px: [
+                            t.size()[0].try_into().unwrap_or(0),
+                            t.size()[1].try_into().unwrap_or(0),
+                        ],
+                    });
+                    let age_s = feed
+                        .frame
+                        .as_ref()
+                        .map(|f| now.seconds_since(f.captured_at));
+                    let reason = feed
+                        .error
+                        .clone()
+                        .unwrap_or_else(|| "waiting for the first frame".to_owned());
+                    let mut widget = CameraFeed::new(camera, image)
+                        .no_signal_reason(&reason)
+                        .timing(age_s, feed.fps)
+                        .stale_after_s(self.settings.config.safety_config().max_frame_age_s)
+                        .layers(self.layers)
+                        .size(cell)
+                        .overlay(FeedOverlay {
+                            predicted: &predicted,
+                            ghosts: &ghosts,
+                            executing: executing.as_ref(),
+                            tools: tools.as_ref(),
+                        });
+                    if let Some(frame) = &feed.frame
+                        && let (Some(intrinsics), Some(endoscope_from_camera)) =
+                            (frame.intrinsics, frame.endoscope_from_camera)
+                    {
+                        widget = widget.projection(FeedProjection {
+                            intrinsics,
+                            camera_from_action: endoscope_from_camera.inverse(),
+                        });
+                    }
+                    widget.ui(ui);
+                    if i % 2 == 1 {
+                        ui.end_row();
+                    }
+                }
+            });
+    }
+}
+
+impl eframe::App for ConsoleApp {
+    fn ui(&mut self, ui: &mut Ui, _frame: &mut eframe::Frame) {
+        ConsoleApp::ui(self, ui);
+    }
+}
