@@ -7,8 +7,8 @@ use srt_core::safety::{EventKind, GateState, SafetyEvent};
 
 use crate::theme;
 
-/// The accessible hint of the filter field.
-pub const FILTER_HINT: &str = "Filter events";
+/// The label (visible and accessible) of the filter field.
+pub const FILTER_LABEL: &str = "Filter events";
 
 /// The text colour of an event: faults red, holds blue, limit hits and refusals amber, the
 /// rest neutral.
@@ -88,11 +88,15 @@ impl<'a> EventLog<'a> {
                 ui.set_min_width(ui.available_width());
                 let needle = match filter {
                     Some(filter) => {
-                        ui.add(
-                            TextEdit::singleline(filter)
-                                .hint_text(FILTER_HINT)
-                                .desired_width(f32::INFINITY),
-                        );
+                        ui.horizontal(|ui| {
+                            let name = ui.label(RichText::new(FILTER_LABEL).color(theme::TEXT_DIM));
+                            ui.add(
+                                TextEdit::singleline(filter)
+                                    .hint_text("text a line must contain")
+                                    .desired_width(f32::INFINITY),
+                            )
+                            .labelled_by(name.id);
+                        });
                         ui.add_space(2.0);
                         filter.trim().to_lowercase()
                     }

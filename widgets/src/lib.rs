@@ -12,6 +12,7 @@ pub mod camera_feed;
 pub mod deadman_indicator;
 pub mod event_log;
 pub mod hold_button;
+pub mod latency_sparkline;
 pub mod picker;
 pub mod policy_card;
 pub mod state_banner;
@@ -26,6 +27,7 @@ pub use camera_feed::{
 pub use deadman_indicator::DeadmanIndicator;
 pub use event_log::{EventLog, event_colour};
 pub use hold_button::{HOLD_BUTTON_LABEL, HoldButton};
+pub use latency_sparkline::LatencySparkline;
 pub use picker::Picker;
 pub use policy_card::{LatencyStats, PolicyCard, PolicySummary};
 pub use state_banner::StateBanner;

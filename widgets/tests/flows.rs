@@ -353,3 +353,80 @@ fn a_locked_picker_cannot_change_the_selection() {
             .is_some()
     );
 }
+
+#[test]
+fn feeds_deadman_pills_and_sparkline_are_named() {
+    use srt_core::camera::CameraId;
+    use srt_core::safety::DeadmanSource;
+    use srt_widgets::{CameraFeed, DeadmanIndicator, LatencySparkline};
+    let sources = [
+        (DeadmanSource::FootPedal, true),
+        (DeadmanSource::Keyboard, false),
+    ];
+    let samples = [40.0, 41.5, f64::NAN];
+    let mut harness = Harness::builder()
+        .with_size([640.0, 400.0])
+        .with_context_setup(theme::apply)
+        .build_ui(|ui| {
+            DeadmanIndicator::new(&sources, true).ui(ui);
+            LatencySparkline::new(&samples).ui(ui);
+            CameraFeed::new(CameraId::EndoscopeLeft, None)
+                .size(egui::vec2(300.0, 200.0))
+                .ui(ui);
+        });
+    harness.run();
+    assert!(harness.query_by_label("Feed endoscope left").is_some());
+    assert!(harness.query_by_label("Deadman held").is_some());
+    assert!(harness.query_by_label("foot pedal: held").is_some());
+    assert!(harness.query_by_label("keyboard: released").is_some());
+    assert!(harness.query_by_label("Latency 41.5 ms").is_some());
+}
+
+#[test]
+fn the_event_log_filter_hides_lines_that_do_not_match() {
+    use srt_core::safety::{EventKind, SafetyEvent};
+    use srt_widgets::EventLog;
+    let events = vec![
+        SafetyEvent {
+            at: Timestamp::from_secs_f64(1.0),
+            kind: EventKind::DeadmanPressed,
+        },
+        SafetyEvent {
+            at: Timestamp::from_secs_f64(2.0),
+            kind: EventKind::Fault {
+                reason: FaultReason::OperatorStop,
+            },
+        },
+    ];
+    let mut harness = Harness::builder()
+        .with_size([640.0, 300.0])
+        .with_context_setup(theme::apply)
+        .build_ui_state(
+            |ui, filter: &mut String| {
+                EventLog::new(&events).filter(filter).ui(ui);
+            },
+            String::new(),
+        );
+    harness.run();
+    assert!(harness.query_by_label_contains("deadman pressed").is_some());
+    assert!(
+        harness
+            .query_by_label_contains("FAULT: operator stop")
+            .is_some()
+    );
+    harness
+        .get_by_label(srt_widgets::event_log::FILTER_LABEL)
+        .focus();
+    harness.run();
+    harness
+        .get_by_label(srt_widgets::event_log::FILTER_LABEL)
+        .type_text("fault");
+    harness.run();
+    assert_eq!(harness.state(), "fault");
+    assert!(harness.query_by_label_contains("deadman pressed").is_none());
+    assert!(
+        harness
+            .query_by_label_contains("FAULT: operator stop")
+            .is_some()
+    );
+}

@@ -17,8 +17,8 @@ use srt_core::safety::{
 use srt_core::time::Timestamp;
 use srt_widgets::{
     ArmAction, ArmControls, ArmPanel, CameraFeed, ChunkPath, DeadmanIndicator, EventLog, FeedImage,
-    FeedOverlay, FeedProjection, HoldButton, LatencyStats, Picker, PolicyCard, PolicySummary,
-    StateBanner, theme,
+    FeedOverlay, FeedProjection, HoldButton, LatencySparkline, LatencyStats, Picker, PolicyCard,
+    PolicySummary, StateBanner, theme,
 };
 
 /// Where the baselines live, relative to the test's working directory (`widgets/`).
@@ -382,7 +382,7 @@ fn policy_cards() {
         provenance: vec![],
         rejected: Some("manifest declares 18 action numbers; this console expects 20".into()),
     };
-    let mut harness = harness([520.0, 500.0], |ui| {
+    let mut harness = harness([520.0, 560.0], |ui| {
         PolicyCard::new(&good)
             .latency(Some(LatencyStats {
                 median_ms: 41.3,
@@ -390,6 +390,17 @@ fn policy_cards() {
                 queries: 1284,
             }))
             .ui(ui);
+        ui.horizontal(|ui| {
+            ui.add_space(12.0);
+            ui.label("Latency, last 60 queries");
+            let samples: Vec<f64> = (0..60)
+                .map(|i| {
+                    let i = f64::from(i);
+                    42.0 + 6.0 * (i * 0.7).sin() + if i > 50.0 { 30.0 } else { 0.0 }
+                })
+                .collect();
+            LatencySparkline::new(&samples).budget_ms(Some(66.7)).ui(ui);
+        });
         ui.add_space(8.0);
         PolicyCard::new(&rejected).ui(ui);
     });
