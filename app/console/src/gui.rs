@@ -441,7 +441,7 @@ impl ConsoleApp {
 
         let rep_labels: Vec<String> = ActionRepresentation::ALL
             .iter()
-            .map(|r| r.label().to_owned())
+            .map(|r| capitalised(r.label()))
             .collect();
         let fixed_by = status
             .loaded
@@ -684,6 +684,13 @@ impl ConsoleApp {
                 }
             });
     }
+}
+
+fn capitalised(text: &str) -> String {
+    let mut chars = text.chars();
+    chars.next().map_or_else(String::new, |first| {
+        first.to_uppercase().chain(chars).collect()
+    })
 }
 
 impl eframe::App for ConsoleApp {

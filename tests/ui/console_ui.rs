@@ -1,0 +1,286 @@
+//! The console's screen driven like an operator would, through AccessKit: the real
+//! simulator, real rendering (egui_kittest on wgpu), the real control loop on its thread.
+//!
+//! One flow per test process would triple the scene builds, so the whole operator story is
+//! one test: pick the representation, arm, hold the deadman and see Running and motion;
+//! release and see Holding with no further motion commands; press again and see motion
+//! resume from the current pose; stop (a fault), acknowledge it, and return to Idle. It also
+//! renders the main screen to `screenshots/console/main.png` and checks that the feeds and
+//! the predicted chunks are on it.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::path::Path;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use egui::Key;
+use egui_kittest::Harness;
+use egui_kittest::kittest::Queryable;
+use srt_console::config::ConsoleConfig;
+use srt_console::control::{ControlSnapshot, SentCommand};
+use srt_console::gui::ConsoleApp;
+use srt_console::pipeline::{Pipeline, PipelineSettings};
+use srt_console::session_log::SessionLog;
+use srt_core::frames::{ArmId, translation_distance_m};
+use srt_core::safety::GateState;
+use srt_core::time::{Clock, MonotonicClock};
+use srt_sim::tasks::Task;
+use srt_widgets::StateBanner;
+
+fn snapshot(harness: &Harness<'_, ConsoleApp>) -> Arc<ControlSnapshot> {
+    harness.state().pipeline().unwrap().control.snapshot()
+}
+
+/// Steps the GUI (real time passes; the threads run) until `done`, or fails saying what it
+/// waited for.
+fn step_until(
+    harness: &mut Harness<'_, ConsoleApp>,
+    what: &str,
+    timeout_s: f64,
+    mut done: impl FnMut(&Harness<'_, ConsoleApp>) -> bool,
+) {
+    let start = Instant::now();
+    while start.elapsed().as_secs_f64() < timeout_s {
+        harness.step();
+        if done(harness) {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(15));
+    }
+    let s = snapshot(harness);
+    panic!(
+        "timed out after {timeout_s} s waiting for {what}; state {:?}, hold {:?}, fault {:?}, inference {:?}",
+        s.gate.state,
+        s.gate.hold_reason,
+        s.gate.fault,
+        harness
+            .state()
+            .pipeline()
+            .unwrap()
+            .inference
+            .status()
+            .waiting_for
+    );
+}
+
+fn shows_state(harness: &Harness<'_, ConsoleApp>, state: GateState) -> bool {
+    harness
+        .query_by_label(&StateBanner::accessible_label(state))
+        .is_some()
+}
+
+fn pick(harness: &mut Harness<'_, ConsoleApp>, picker: &str, option: &str) {
+    harness.get_by_label(picker).click();
+    harness.step();
+    harness.step();
+    harness.get_by_label(option).click();
+    harness.step();
+    harness.step();
+}
+
+#[test]
+fn operator_flow_arm_run_hold_resume_fault_acknowledge() {
+    let mut config = ConsoleConfig::default();
+    config.console.task = Task::TissueLift;
+    config.cameras.scale = 0.25;
+    config.deadman.sources = vec![srt_core::safety::DeadmanSource::Keyboard];
+    let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
+    let log_dir = std::env::temp_dir().join(format!("srt-ui-{}", std::process::id()));
+    let log = SessionLog::start(Some(&log_dir), Arc::clone(&clock)).unwrap();
+    let log_path = log.path().unwrap().to_path_buf();
+    let settings = PipelineSettings {
+        config,
+        clock: Arc::clone(&clock),
+        events: log.event_sender(),
+    };
+    let pipeline =
+        Pipeline::start_simulator(&settings, Task::TissueLift).map_err(|e| e.to_string());
+    let app = ConsoleApp::new(settings, log, pipeline, Task::TissueLift, &[]);
+    let mut harness = Harness::builder()
+        .with_size(egui::vec2(1600.0, 1000.0))
+        .build_ui_state(|ui, app: &mut ConsoleApp| app.ui(ui), app);
+
+    // The robot comes up, the scripted policy loads, the feeds arrive.
+    step_until(&mut harness, "Idle", 20.0, |h| {
+        shows_state(h, GateState::Idle)
+    });
+    pick(&mut harness, "Action representation", "Tool-centric");
+    step_until(
+        &mut harness,
+        "the tool-centric policy and all four feeds",
+        60.0,
+        |h| {
+            let p = h.state().pipeline().unwrap();
+            let loaded = p.inference.status().loaded;
+            loaded.is_some_and(|l| {
+                l.info.representation == srt_core::representation::ActionRepresentation::ToolCentric
+            }) && p.control.camera_times.all().len() == 4
+        },
+    );
+
+    harness.get_by_label("ARM").click();
+    step_until(&mut harness, "Armed", 5.0, |h| {
+        shows_state(h, GateState::Armed)
+    });
+    // Armed, not held: the policy is previewed, nothing moves.
+    let armed = snapshot(&harness);
+    assert_eq!(
+        armed.servo_commands, 0,
+        "nothing is sent before the deadman"
+    );
+
+    // Hold the space bar: Running, and the robot moves.
+    harness.key_down(Key::Space);
+    step_until(&mut harness, "Running", 5.0, |h| {
+        shows_state(h, GateState::Running)
+    });
+    let start = snapshot(&harness).robot.clone().unwrap().measured_poses();
+    step_until(&mut harness, "the tools to move 2 mm", 20.0, |h| {
+        let s = snapshot(h);
+        let now = s.robot.as_ref().unwrap().measured_poses();
+        ArmId::ALL
+            .iter()
+            .any(|a| translation_distance_m(start.get(*a), now.get(*a)) > 0.002)
+    });
+    assert!(snapshot(&harness).servo_commands > 10);
+
+    // Release: Holding, and no motion command after the hold.
+    harness.key_up(Key::Space);
+    step_until(&mut harness, "Holding", 2.0, |h| {
+        shows_state(h, GateState::Holding)
+    });
+    let held = snapshot(&harness);
+    assert!(
+        harness
+            .query_all_by_label_contains("Deadman released")
+            .next()
+            .is_some(),
+        "the banner says why it holds"
+    );
+    let servo_at_release = held.servo_commands;
+    let until = Instant::now() + Duration::from_millis(600);
+    while Instant::now() < until {
+        harness.step();
+        std::thread::sleep(Duration::from_millis(15));
+    }
+    let later = snapshot(&harness);
+    assert_eq!(later.gate.state, GateState::Holding);
+    assert_eq!(
+        later.servo_commands, servo_at_release,
+        "no motion command while holding"
+    );
+
+    // Press again: motion resumes from the CURRENT pose (the first target sent is the
+    // measured pose, then the blend into the fresh chunk).
+    harness.key_down(Key::Space);
+    step_until(&mut harness, "Running again", 5.0, |h| {
+        shows_state(h, GateState::Running)
+    });
+    let mut first_resumed = None;
+    step_until(&mut harness, "the first command after resuming", 5.0, |h| {
+        let s = snapshot(h);
+        if let (SentCommand::Servo(target), Some(robot)) = (s.last_sent, s.robot.as_ref())
+            && s.servo_commands > servo_at_release
+        {
+            first_resumed = Some(ArmId::ALL.map(|a| {
+                translation_distance_m(
+                    &target.get(a).camera_from_tool,
+                    &robot.arms.get(a).measured_camera_from_tool,
+                )
+            }));
+            return true;
+        }
+        false
+    });
+    for d in first_resumed.unwrap() {
+        assert!(
+            d < 0.002,
+            "resumed {:.2} mm from the measured pose",
+            d * 1e3
+        );
+    }
+
+    // A screenshot of the running console.
+    // Keep stepping (a GUI that stops drawing stops sending the deadman heartbeat, and the
+    // robot holds by itself).
+    let until = Instant::now() + Duration::from_millis(400);
+    while Instant::now() < until {
+        harness.step();
+        std::thread::sleep(Duration::from_millis(15));
+    }
+    assert_eq!(snapshot(&harness).gate.state, GateState::Running);
+    let image = harness.render().unwrap();
+    let out = Path::new(env!("CARGO_MANIFEST_DIR")).join("../screenshots/console/main.png");
+    image.save(&out).unwrap();
+    assert_screen_has_feeds_and_chunks(&image);
+
+    // Stop: a latched fault with its reason; acknowledge; Idle.
+    harness.key_up(Key::Space);
+    harness.get_by_label("STOP").click();
+    step_until(&mut harness, "Fault", 2.0, |h| {
+        shows_state(h, GateState::Fault)
+    });
+    assert!(
+        harness
+            .query_all_by_label_contains("Operator stop")
+            .next()
+            .is_some()
+    );
+    harness.get_by_label("Acknowledge fault").click_accesskit();
+    step_until(&mut harness, "Idle after acknowledging", 2.0, |h| {
+        shows_state(h, GateState::Idle)
+    });
+
+    // The session log on disk has the story.
+    drop(harness);
+    std::thread::sleep(Duration::from_millis(200));
+    let text = std::fs::read_to_string(&log_path).unwrap();
+    for needle in [
+        "\"armed\"",
+        "deadman_pressed",
+        "deadman_released",
+        "\"resumed\"",
+        "operator_stop",
+        "fault_acknowledged",
+    ] {
+        assert!(text.contains(needle), "session log lacks {needle}");
+    }
+}
+
+/// The feeds are images (many distinct colours in the centre of the screen) and the chunk
+/// overlays are drawn in both arms' colours.
+fn assert_screen_has_feeds_and_chunks(image: &image::RgbaImage) {
+    let (w, h) = image.dimensions();
+    let mut colours = std::collections::HashSet::new();
+    let mut psm1 = 0;
+    let mut psm2 = 0;
+    let c1 = srt_widgets::theme::arm_colour(ArmId::Psm1, 0.5);
+    let c2 = srt_widgets::theme::arm_colour(ArmId::Psm2, 0.5);
+    let near = |p: &[u8; 4], c: egui::Color32| {
+        (i32::from(p[0]) - i32::from(c.r())).abs() < 40
+            && (i32::from(p[1]) - i32::from(c.g())).abs() < 40
+            && (i32::from(p[2]) - i32::from(c.b())).abs() < 40
+    };
+    for y in (h / 6..h * 5 / 6).step_by(2) {
+        for x in (w / 5..w * 4 / 5).step_by(2) {
+            let p = image.get_pixel(x, y).0;
+            colours.insert([p[0] / 8, p[1] / 8, p[2] / 8]);
+            if near(&p, c1) {
+                psm1 += 1;
+            }
+            if near(&p, c2) {
+                psm2 += 1;
+            }
+        }
+    }
+    assert!(
+        colours.len() > 200,
+        "the feeds look blank ({} colours)",
+        colours.len()
+    );
+    assert!(
+        psm1 > 20 && psm2 > 20,
+        "chunk overlays missing: {psm1} PSM1, {psm2} PSM2 pixels"
+    );
+}
