@@ -123,6 +123,7 @@ struct Run {
     max_seam: (f64, f64, f64),
     queries: usize,
     query_ms: f64,
+    max_query_ms: f64,
     simulated_s: f64,
 }
 
@@ -152,6 +153,7 @@ fn closed_loop(
         max_seam: (0.0, 0.0, 0.0),
         queries: 0,
         query_ms: 0.0,
+        max_query_ms: 0.0,
         simulated_s: 0.0,
     };
     let mut previous: Option<BimanualTarget> = None;
@@ -160,7 +162,9 @@ fn closed_loop(
         let snapshot = real.clone();
         let t0 = Instant::now();
         let chunk = policy.query(&snapshot, tau).unwrap();
-        run.query_ms += t0.elapsed().as_secs_f64() * 1e3;
+        let ms = t0.elapsed().as_secs_f64() * 1e3;
+        run.query_ms += ms;
+        run.max_query_ms = run.max_query_ms.max(ms);
         run.queries += 1;
         for arm in ArmId::ALL {
             let d = translation_distance_m(
@@ -228,7 +232,7 @@ fn closed_loop(
 
 fn print_run(task: Task, preset: ErrorPreset, seed: u64, r: ActionRepresentation, run: &Run) {
     println!(
-        "{task} {} seed {seed} {r}: success {} ({}), phase {:?}, grasp error {}, farthest target {:.1} mm, largest step {:.2} mm {:.4} rad jaw {:.3} rad, at a seam {:.2} mm {:.4} rad jaw {:.3} rad; {} queries, {:.1} ms each; {:.1} s simulated",
+        "{task} {} seed {seed} {r}: success {} ({}), phase {:?}, grasp error {}, farthest target {:.1} mm, largest step {:.2} mm {:.4} rad jaw {:.3} rad, at a seam {:.2} mm {:.4} rad jaw {:.3} rad; {} queries, {:.1} ms each (longest {:.0} ms); {:.1} s simulated",
         preset.id(),
         run.success,
         run.detail,
@@ -244,6 +248,7 @@ fn print_run(task: Task, preset: ErrorPreset, seed: u64, r: ActionRepresentation
         run.max_seam.2,
         run.queries,
         run.query_ms / run.queries.max(1) as f64,
+        run.max_query_ms,
         run.simulated_s,
     );
 }
