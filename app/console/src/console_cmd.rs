@@ -298,7 +298,16 @@ fn headless(
             break;
         }
         // The simulated deadman: held from arming for `hold_s`, every configured source.
-        let held = state != GateState::Idle && started.elapsed().as_secs_f64() < args.hold_s;
+        // A hold for any other reason (a stale frame under load) needs a release and a new
+        // press, as an operator would give.
+        let repress = state == GateState::Holding
+            && !matches!(
+                s.gate.hold_reason,
+                Some(srt_core::safety::HoldReason::DeadmanReleased)
+            )
+            && s.gate.deadman_held;
+        let held =
+            state != GateState::Idle && started.elapsed().as_secs_f64() < args.hold_s && !repress;
         let now = settings.clock.now();
         for source in &sources {
             send(ControlMessage::Deadman(DeadmanSample {

@@ -892,3 +892,327 @@ pub fn spawn(mut control: ControlLoop, clock: Arc<dyn Clock>) -> std::io::Result
         thread: Some(thread),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+    use super::*;
+    use srt_core::backend::{ArmState, BackendError};
+    use srt_core::camera::CameraId;
+    use srt_core::frames::{Bimanual, Pose};
+    use srt_core::representation::ActionRepresentation;
+    use srt_core::safety::{DeadmanSource, PolicyInfo};
+
+    /// A robot whose tools sit where the last servo goal put them, measured at every poll.
+    #[derive(Clone, Default)]
+    struct Fake {
+        sent: Arc<Mutex<Vec<RobotCommand>>>,
+        pose: Arc<Mutex<Option<Bimanual<Pose>>>>,
+        now: Arc<Mutex<Timestamp>>,
+    }
+
+    impl RobotBackend for Fake {
+        fn name(&self) -> &str {
+            "fake"
+        }
+        fn latest_state(&mut self) -> Result<Option<RobotState>, BackendError> {
+            let now = *lock(&self.now);
+            let pose = lock(&self.pose).unwrap_or_else(|| {
+                Bimanual::new(
+                    Pose::translation(0.01, 0.0, 0.1),
+                    Pose::translation(-0.01, 0.0, 0.1),
+                )
+            });
+            Ok(Some(RobotState {
+                arms: pose.map(|_, p| ArmState::ready(p, 0.3, now)),
+                received_at: now,
+                operator_present: None,
+            }))
+        }
+        fn send(&mut self, command: RobotCommand) -> Result<(), BackendError> {
+            if let ArmCommand::ServoCp {
+                camera_from_tool, ..
+            } = command.command
+            {
+                let mut pose = lock(&self.pose);
+                let mut p = pose.unwrap_or_else(|| {
+                    Bimanual::new(
+                        Pose::translation(0.01, 0.0, 0.1),
+                        Pose::translation(-0.01, 0.0, 0.1),
+                    )
+                });
+                *p.get_mut(command.arm) = camera_from_tool;
+                *pose = Some(p);
+            }
+            lock(&self.sent).push(command);
+            Ok(())
+        }
+    }
+
+    struct Rig {
+        control: ControlLoop,
+        handles: ControlHandles,
+        fake: Fake,
+        t: Timestamp,
+        _events: Receiver<SafetyEvent>,
+    }
+
+    impl Rig {
+        fn new() -> Rig {
+            let fake = Fake::default();
+            let (tx, rx) = mpsc::sync_channel(10_000);
+            let (control, handles) =
+                ControlLoop::new(Box::new(fake.clone()), ControlConfig::default(), tx).unwrap();
+            Rig {
+                control,
+                handles,
+                fake,
+                t: Timestamp::from_secs_f64(1.0),
+                _events: rx,
+            }
+        }
+        /// One period later: cameras fresh, the deadman sampled, one tick.
+        fn tick(&mut self, held: Option<bool>) -> GateState {
+            self.t = self.t.add_secs_f64(0.01);
+            *lock(&self.fake.now) = self.t;
+            for c in CameraId::ALL {
+                self.handles.camera_times.record(c, self.t);
+            }
+            if let Some(held) = held {
+                self.send(ControlMessage::Deadman(DeadmanSample {
+                    source: DeadmanSource::Keyboard,
+                    held,
+                    sampled_at: self.t,
+                }));
+            }
+            self.control.tick(self.t)
+        }
+        fn send(&self, m: ControlMessage) {
+            self.handles.send(m).unwrap();
+        }
+        /// A chunk observed now whose targets move +x by `step_m` per step from the
+        /// measured pose.
+        fn chunk(&self, step_m: f64) {
+            let measured = lock(&self.fake.pose).unwrap_or_else(|| {
+                Bimanual::new(
+                    Pose::translation(0.01, 0.0, 0.1),
+                    Pose::translation(-0.01, 0.0, 0.1),
+                )
+            });
+            let targets: Vec<BimanualTarget> = (0..50)
+                .map(|j| {
+                    measured.map(|_, p| {
+                        ArmTarget::new(Pose::translation(step_m * j as f64, 0.0, 0.0) * p, 0.3)
+                    })
+                })
+                .collect();
+            self.handles.chunks.put(ChunkMessage::Chunk(TimedChunk {
+                targets: targets.into(),
+                observed_at: self.t,
+                anchor_measured_at: self.t,
+                inferred_at: self.t,
+                step_s: 0.01,
+                sequence: 0,
+            }));
+        }
+        fn servos(&self) -> usize {
+            lock(&self.fake.sent)
+                .iter()
+                .filter(|c| matches!(c.command, ArmCommand::ServoCp { .. }))
+                .count()
+        }
+        fn last(&self) -> Option<ArmCommand> {
+            lock(&self.fake.sent).last().map(|c| c.command)
+        }
+        fn arm(&mut self) {
+            self.tick(Some(false));
+            self.send(ControlMessage::Gate(Request::Arm(PolicyInfo {
+                name: "test".to_owned(),
+                representation: ActionRepresentation::HybridRelative,
+                cameras: CameraId::ALL.to_vec(),
+            })));
+            assert_eq!(self.tick(Some(false)), GateState::Armed);
+        }
+        fn run(&mut self) {
+            self.arm();
+            assert_eq!(self.tick(Some(true)), GateState::Running);
+            for _ in 0..40 {
+                self.chunk(0.0003);
+                self.tick(Some(true));
+            }
+            assert!(self.servos() > 30);
+        }
+    }
+
+    #[test]
+    fn a_release_sends_a_hold_on_the_very_next_tick_and_nothing_moves_after() {
+        let mut rig = Rig::new();
+        rig.run();
+        let servos = rig.servos();
+        assert_eq!(rig.tick(Some(false)), GateState::Holding);
+        assert_eq!(rig.last(), Some(ArmCommand::Hold));
+        for _ in 0..50 {
+            rig.chunk(0.0003);
+            rig.tick(Some(false));
+        }
+        assert_eq!(rig.servos(), servos, "no motion command while holding");
+    }
+
+    #[test]
+    fn a_silent_deadman_holds_by_itself() {
+        let mut rig = Rig::new();
+        rig.run();
+        // No samples at all (a frozen GUI): held for at most the heartbeat timeout.
+        let mut ticks = 0;
+        while rig.tick(None) == GateState::Running {
+            rig.chunk(0.0003);
+            ticks += 1;
+            assert!(ticks <= 11, "still running 110 ms after the last heartbeat");
+        }
+        assert_eq!(rig.last(), Some(ArmCommand::Hold));
+    }
+
+    #[test]
+    fn resuming_starts_at_the_measured_pose_and_blends_into_the_chunk() {
+        let mut rig = Rig::new();
+        rig.run();
+        rig.tick(Some(false));
+        for _ in 0..10 {
+            rig.tick(Some(false));
+        }
+        assert_eq!(rig.tick(Some(true)), GateState::Running);
+        let measured = lock(&rig.fake.pose).unwrap();
+        // A chunk already 3 mm ahead of the robot (inference latency while it moved).
+        let ahead: Vec<BimanualTarget> = (0..50)
+            .map(|j| {
+                measured.map(|_, p| {
+                    ArmTarget::new(
+                        Pose::translation(0.003 + 0.0003 * j as f64, 0.0, 0.0) * p,
+                        0.3,
+                    )
+                })
+            })
+            .collect();
+        rig.handles.chunks.put(ChunkMessage::Chunk(TimedChunk {
+            targets: ahead.into(),
+            observed_at: rig.t,
+            anchor_measured_at: rig.t,
+            inferred_at: rig.t,
+            step_s: 0.01,
+            sequence: 9,
+        }));
+        let before = rig.servos();
+        rig.tick(Some(true));
+        assert_eq!(rig.servos(), before + 2, "both arms commanded");
+        let Some(ArmCommand::ServoCp {
+            camera_from_tool, ..
+        }) = rig.last()
+        else {
+            panic!("no servo after resuming");
+        };
+        let d =
+            srt_core::frames::translation_distance_m(&camera_from_tool, measured.get(ArmId::Psm2));
+        assert!(
+            d < 1e-6,
+            "the first command after resuming is {d} m from the measured pose"
+        );
+        // Then it blends in without a step-limit fault.
+        for _ in 0..40 {
+            assert_eq!(rig.tick(Some(true)), GateState::Running);
+        }
+    }
+
+    #[test]
+    fn a_policy_failure_faults_with_its_reason() {
+        let mut rig = Rig::new();
+        rig.run();
+        rig.handles.chunks.put(ChunkMessage::Failed(
+            "output step 3 entry 7 is NaN".to_owned(),
+        ));
+        assert_eq!(rig.tick(Some(true)), GateState::Fault);
+        let s = rig.handles.snapshot();
+        assert!(
+            s.gate
+                .fault
+                .as_ref()
+                .unwrap()
+                .to_string()
+                .contains("entry 7 is NaN")
+        );
+        assert_eq!(rig.last(), Some(ArmCommand::Hold));
+    }
+
+    #[test]
+    fn arm_commands_and_teleop_are_refused_while_a_policy_is_engaged() {
+        let mut rig = Rig::new();
+        rig.run();
+        let sent = lock(&rig.fake.sent).len();
+        rig.send(ControlMessage::Arm {
+            arm: ArmId::Psm1,
+            command: ArmCommand::Home,
+        });
+        rig.chunk(0.0003);
+        rig.tick(Some(true));
+        assert!(
+            !lock(&rig.fake.sent)[sent..]
+                .iter()
+                .any(|c| c.command == ArmCommand::Home),
+            "homing reached the robot while running"
+        );
+    }
+
+    #[test]
+    fn teleop_moves_only_in_idle_and_only_one_step_limit_per_tick() {
+        let mut rig = Rig::new();
+        rig.tick(Some(false));
+        let start = lock(&rig.fake.pose).unwrap_or_else(|| {
+            Bimanual::new(
+                Pose::translation(0.01, 0.0, 0.1),
+                Pose::translation(-0.01, 0.0, 0.1),
+            )
+        });
+        let far = ArmTarget::new(Pose::translation(0.02, 0.0, 0.0) * start.psm1, 0.3);
+        rig.send(ControlMessage::Teleop(TeleopGoal {
+            psm1: Some(far),
+            psm2: None,
+            sampled_at: rig.t.add_secs_f64(0.01),
+        }));
+        rig.tick(Some(false));
+        let moved = lock(&rig.fake.pose).unwrap().psm1;
+        let d = srt_core::frames::translation_distance_m(&moved, &start.psm1);
+        assert!(
+            (d - 0.001).abs() < 1e-9,
+            "teleop stepped {d} m, the limit is 1 mm"
+        );
+        // The goal counts for the teleop timeout (100 ms), then moves nothing.
+        for _ in 0..12 {
+            rig.tick(Some(false));
+        }
+        let servos = rig.servos();
+        assert!(
+            servos <= 11,
+            "{servos} teleop commands from one 100 ms goal"
+        );
+        for _ in 0..20 {
+            rig.tick(Some(false));
+        }
+        assert_eq!(rig.servos(), servos, "a stale teleop goal moved the arm");
+    }
+
+    #[test]
+    fn armed_asks_for_previews_and_running_for_executed_chunks() {
+        let mut rig = Rig::new();
+        rig.arm();
+        let q = rig.handles.queries.take().unwrap();
+        assert_eq!(q.purpose, QueryPurpose::Preview);
+        assert!(q.restart);
+        // A preview chunk is never executed.
+        rig.chunk(0.0003);
+        rig.tick(Some(false));
+        assert_eq!(rig.servos(), 0);
+        assert_eq!(rig.tick(Some(true)), GateState::Running);
+        let q = rig.handles.queries.take().unwrap();
+        assert_eq!(q.purpose, QueryPurpose::Execute);
+        assert!(q.restart, "a (re)start tells inference to start over");
+    }
+}

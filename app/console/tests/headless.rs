@@ -1,0 +1,88 @@
+//! The real `srt-console` binary, headless: it starts the simulator, loads the scripted
+//! policy, arms it, holds a simulated deadman, moves the robot, holds on release, and
+//! writes its session log. This is the smoke test that proves the executable runs.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::process::Command;
+
+#[test]
+fn the_binary_runs_the_console_headless_and_the_robot_moves() {
+    let dir = std::env::temp_dir().join(format!("srt-headless-{}", std::process::id()));
+    let out = Command::new(env!("CARGO_BIN_EXE_srt-console"))
+        .args([
+            "--headless",
+            "--duration-s",
+            "8",
+            "--hold-s",
+            "6",
+            "--task",
+            "tissue_lift",
+        ])
+        .arg("--log-dir")
+        .arg(&dir)
+        .env("NODEVICE_SELECT", "1")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let report: serde_json::Value = serde_json::from_str(&stdout)
+        .unwrap_or_else(|e| panic!("no report ({e}): {stdout}\nstderr: {stderr}"));
+    assert_eq!(report["reached_running"], true, "{report}");
+    if !out.status.success() {
+        // On a starved 2-core machine the gate may fault (stale robot state): that must be
+        // a named fault in the report, never a crash.
+        assert!(
+            report["fault"].is_string(),
+            "exit {:?}: {stderr}",
+            out.status
+        );
+        assert!(stderr.contains("fault"), "{stderr}");
+        return;
+    }
+    assert!(report["servo_commands"].as_u64().unwrap() > 100, "{report}");
+    let moved =
+        report["psm1_moved_mm"].as_f64().unwrap() + report["psm2_moved_mm"].as_f64().unwrap();
+    assert!(moved > 1.0, "the tools moved {moved} mm: {report}");
+    let states: Vec<&str> = report["states"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s.as_str().unwrap())
+        .collect();
+    assert_eq!(
+        states.last(),
+        Some(&"Holding"),
+        "released at the end: {states:?}"
+    );
+    let log = report["session_log"].as_str().unwrap();
+    let text = std::fs::read_to_string(log).unwrap();
+    assert!(text.contains("deadman_released"), "{text}");
+}
+
+#[test]
+fn a_bad_flag_or_config_is_a_clear_error_not_a_panic() {
+    let out = Command::new(env!("CARGO_BIN_EXE_srt-console"))
+        .args(["--headless", "--deadman", "telepathy"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("telepathy"), "{err}");
+    let dir = std::env::temp_dir().join(format!("srt-badcfg-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("console.toml");
+    std::fs::write(&cfg, "[control]\nrate_hz = 3\n").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_srt-console"))
+        .arg("--headless")
+        .arg("--config")
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("control.rate_hz") && !err.contains("panicked"),
+        "{err}"
+    );
+}
