@@ -25,13 +25,13 @@ pub struct ConsoleArgs {
     /// Console configuration file (default: assets/config/console.toml).
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Task: tissue_lift, needle_handover or knot_tying.
+    /// Task: `tissue_lift`, `needle_handover` or `knot_tying`.
     #[arg(long)]
     task: Option<Task>,
     /// Seed of the scene's randomized start.
     #[arg(long)]
     seed: Option<u64>,
-    /// Representation of the scripted policy: camera_centric, tool_centric, hybrid_relative.
+    /// Representation of the scripted policy: `camera_centric`, `tool_centric`, `hybrid_relative`.
     #[arg(long)]
     representation: Option<ActionRepresentation>,
     /// Policy to select: `scripted`, or a bundle directory.
@@ -40,8 +40,8 @@ pub struct ConsoleArgs {
     /// More directories to list bundles from (repeatable).
     #[arg(long = "policy-dir")]
     policy_dirs: Vec<PathBuf>,
-    /// Deadman sources, comma-separated: keyboard, on_screen, gamepad, foot_pedal,
-    /// operator_present. Every one listed must be held.
+    /// Deadman sources, comma-separated: keyboard, `on_screen`, gamepad, `foot_pedal`,
+    /// `operator_present`. Every one listed must be held.
     #[arg(long, value_delimiter = ',', value_parser = parse_source)]
     deadman: Option<Vec<DeadmanSource>>,
     /// Session log directory (empty: no file).

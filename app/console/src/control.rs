@@ -685,10 +685,8 @@ impl ControlLoop {
         }
         self.last_tick_at = Some(now);
         match output.state {
-            GateState::Running => {
-                if self.executor.wants_query(now) {
-                    self.request_query(now, QueryPurpose::Execute);
-                }
+            GateState::Running if self.executor.wants_query(now) => {
+                self.request_query(now, QueryPurpose::Execute);
             }
             GateState::Armed | GateState::Holding if self.config.preview_period_s > 0.0 => {
                 let due = self
@@ -1002,7 +1000,7 @@ mod tests {
             let targets: Vec<BimanualTarget> = (0..50)
                 .map(|j| {
                     measured.map(|_, p| {
-                        ArmTarget::new(Pose::translation(step_m * j as f64, 0.0, 0.0) * p, 0.3)
+                        ArmTarget::new(Pose::translation(step_m * f64::from(j), 0.0, 0.0) * p, 0.3)
                     })
                 })
                 .collect();
@@ -1087,7 +1085,7 @@ mod tests {
             .map(|j| {
                 measured.map(|_, p| {
                     ArmTarget::new(
-                        Pose::translation(0.003 + 0.0003 * j as f64, 0.0, 0.0) * p,
+                        Pose::translation(0.003 + 0.0003 * f64::from(j), 0.0, 0.0) * p,
                         0.3,
                     )
                 })

@@ -300,7 +300,7 @@ impl ConsoleApp {
             .resizable(true)
             .default_size(300.0)
             .show(ui, |ui| {
-                self.setup_panel(ui, engaged, snapshot.as_deref(), &status)
+                self.setup_panel(ui, engaged, snapshot.as_deref(), &status);
             });
         egui::Panel::right("arms")
             .resizable(true)
