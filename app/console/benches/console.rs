@@ -1,0 +1,579 @@
+//! Console timing benchmarks (`cargo bench -p srt-console --bench console`):
+//!
+//! 1. deadman release → first hold command, on the real control loop over a fake backend;
+//! 2. control-loop period jitter at 100 Hz while the GUI renders and inference runs;
+//! 3. GUI frame time with four native-resolution feeds at 30 fps, overlays on.
+//!
+//! Machines are noisy, so every figure is a median or a percentile.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use egui::Key;
+use egui_kittest::Harness;
+use egui_kittest::kittest::Queryable;
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use srt_console::config::ConsoleConfig;
+use srt_console::control::{
+    self, ChunkMessage, ControlConfig, ControlHandles, ControlLoop, ControlMessage, ControlSnapshot,
+};
+use srt_console::gui::ConsoleApp;
+use srt_console::pipeline::{Pipeline, PipelineSettings};
+use srt_console::session_log::SessionLog;
+use srt_core::backend::{
+    ArmCommand, ArmState, BackendError, RobotBackend, RobotCommand, RobotState,
+};
+use srt_core::camera::CameraId;
+use srt_core::execution::TimedChunk;
+use srt_core::frames::{ArmTarget, Bimanual, BimanualTarget, Pose};
+use srt_core::representation::ActionRepresentation;
+use srt_core::safety::{DeadmanSample, DeadmanSource, GateState, PolicyInfo, Request};
+use srt_core::time::{Clock, MonotonicClock, Timestamp};
+use srt_sim::tasks::Task;
+
+const PERIOD_MS: f64 = 10.0;
+
+/// The `q`-quantile (0..=1) of `values` (nearest rank on a sorted copy).
+fn quantile(values: &[f64], q: f64) -> f64 {
+    if values.is_empty() {
+        return f64::NAN;
+    }
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let rank = (q * (sorted.len() - 1) as f64).round() as usize;
+    sorted[rank.min(sorted.len() - 1)]
+}
+
+fn max(values: &[f64]) -> f64 {
+    values.iter().copied().fold(f64::NAN, f64::max)
+}
+
+// ---------------------------------------------------------------------------------------
+// Part 1: deadman release → first hold command.
+
+fn poses() -> Bimanual<Pose> {
+    let pose =
+        |x: f64| Isometry3::from_parts(Translation3::new(x, 0.0, 0.12), UnitQuaternion::identity());
+    Bimanual::new(pose(-0.03), pose(0.03))
+}
+
+const JAW_RAD: f64 = 0.3;
+
+/// Always ready, always at the same pose; records when each hold arrives.
+struct FakeBackend {
+    clock: Arc<dyn Clock>,
+    holds: Arc<Mutex<Vec<Timestamp>>>,
+    servos: Arc<AtomicU64>,
+}
+
+impl RobotBackend for FakeBackend {
+    fn name(&self) -> &str {
+        "bench fake"
+    }
+
+    fn latest_state(&mut self) -> Result<Option<RobotState>, BackendError> {
+        let now = self.clock.now();
+        let p = poses();
+        Ok(Some(RobotState {
+            arms: Bimanual::new(
+                ArmState::ready(p.psm1, JAW_RAD, now),
+                ArmState::ready(p.psm2, JAW_RAD, now),
+            ),
+            received_at: now,
+            operator_present: None,
+        }))
+    }
+
+    fn send(&mut self, command: RobotCommand) -> Result<(), BackendError> {
+        match command.command {
+            ArmCommand::Hold => self
+                .holds
+                .lock()
+                .expect("hold log poisoned")
+                .push(self.clock.now()),
+            ArmCommand::ServoCp { .. } => {
+                self.servos.fetch_add(1, Ordering::Relaxed);
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+}
+
+fn heartbeat(handles: &ControlHandles, clock: &dyn Clock, held: bool) {
+    handles
+        .send(ControlMessage::Deadman(DeadmanSample {
+            source: DeadmanSource::Keyboard,
+            held,
+            sampled_at: clock.now(),
+        }))
+        .expect("control loop not listening");
+}
+
+/// Sleeps `duration` while sending a held heartbeat every ~5 ms.
+fn hold_for(handles: &ControlHandles, clock: &dyn Clock, duration: Duration) {
+    let until = Instant::now() + duration;
+    loop {
+        heartbeat(handles, clock, true);
+        let left = until.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return;
+        }
+        std::thread::sleep(left.min(Duration::from_millis(5)));
+    }
+}
+
+struct ReleaseResult {
+    latencies_ms: Vec<f64>,
+    failures: usize,
+    early_ticks: u64,
+}
+
+fn bench_release(trials: usize) -> ReleaseResult {
+    let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
+    let holds = Arc::new(Mutex::new(Vec::new()));
+    let servos = Arc::new(AtomicU64::new(0));
+    let backend = FakeBackend {
+        clock: Arc::clone(&clock),
+        holds: Arc::clone(&holds),
+        servos: Arc::clone(&servos),
+    };
+    let (events, event_rx) = std::sync::mpsc::sync_channel(4096);
+    let (control_loop, handles) =
+        ControlLoop::new(Box::new(backend), ControlConfig::default(), events)
+            .expect("control config");
+    let mut thread = control::spawn(control_loop, Arc::clone(&clock)).expect("control thread");
+
+    // The feeder: fresh frames and a fresh chunk every 10 ms; drains the events.
+    let stop = Arc::new(AtomicBool::new(false));
+    let feeder = {
+        let stop = Arc::clone(&stop);
+        let clock = Arc::clone(&clock);
+        let handles = handles.clone();
+        std::thread::spawn(move || {
+            let p = poses();
+            let target: BimanualTarget = Bimanual::new(
+                ArmTarget::new(p.psm1, JAW_RAD),
+                ArmTarget::new(p.psm2, JAW_RAD),
+            );
+            let targets: Arc<[BimanualTarget]> = vec![target; 50].into();
+            let mut sequence = 0;
+            while !stop.load(Ordering::Relaxed) {
+                let now = clock.now();
+                for camera in CameraId::ALL {
+                    handles.camera_times.record(camera, now);
+                }
+                handles.chunks.put(ChunkMessage::Chunk(TimedChunk {
+                    targets: Arc::clone(&targets),
+                    observed_at: now,
+                    anchor_measured_at: now,
+                    inferred_at: now,
+                    step_s: 0.01,
+                    sequence,
+                }));
+                sequence += 1;
+                while event_rx.try_recv().is_ok() {}
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        })
+    };
+
+    let snapshot = |h: &ControlHandles| -> Arc<ControlSnapshot> { h.snapshot() };
+    let wait_for = |what: &str, timeout_s: f64, done: &dyn Fn(&ControlSnapshot) -> bool| {
+        let start = Instant::now();
+        loop {
+            let s = snapshot(&handles);
+            if done(&s) {
+                return true;
+            }
+            if start.elapsed().as_secs_f64() > timeout_s {
+                println!(
+                    "  timed out waiting for {what}: state {:?}, hold {:?}, fault {:?}",
+                    s.gate.state, s.gate.hold_reason, s.gate.fault
+                );
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    };
+
+    std::thread::sleep(Duration::from_millis(50));
+    handles
+        .send(ControlMessage::Gate(Request::Arm(PolicyInfo {
+            name: "bench".to_owned(),
+            representation: ActionRepresentation::ToolCentric,
+            cameras: CameraId::ALL.to_vec(),
+        })))
+        .expect("arm");
+    assert!(
+        wait_for("Armed", 2.0, &|s| s.gate.state == GateState::Armed),
+        "the fake console did not arm"
+    );
+
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let mut latencies_ms = Vec::with_capacity(trials);
+    let mut failures = 0;
+    for _ in 0..trials {
+        // Press until Running and a servo command has gone out since this press.
+        let servos_before = servos.load(Ordering::Relaxed);
+        let start = Instant::now();
+        let mut running = false;
+        while start.elapsed() < Duration::from_secs(2) {
+            heartbeat(&handles, clock.as_ref(), true);
+            std::thread::sleep(Duration::from_millis(5));
+            if snapshot(&handles).gate.state == GateState::Running
+                && servos.load(Ordering::Relaxed) > servos_before
+            {
+                running = true;
+                break;
+            }
+        }
+        if !running {
+            let s = snapshot(&handles);
+            println!(
+                "  trial did not reach Running: state {:?}, hold {:?}, fault {:?}",
+                s.gate.state, s.gate.hold_reason, s.gate.fault
+            );
+            failures += 1;
+            if s.gate.state == GateState::Fault {
+                break;
+            }
+            heartbeat(&handles, clock.as_ref(), false);
+            std::thread::sleep(Duration::from_millis(30));
+            continue;
+        }
+        hold_for(
+            &handles,
+            clock.as_ref(),
+            Duration::from_secs_f64(rng.random_range(0.005..0.025)),
+        );
+        let t0 = clock.now();
+        heartbeat(&handles, clock.as_ref(), false);
+        let mut t1 = None;
+        let wait_start = Instant::now();
+        while wait_start.elapsed() < Duration::from_millis(500) {
+            if let Some(t) = holds
+                .lock()
+                .expect("hold log poisoned")
+                .iter()
+                .find(|t| **t >= t0)
+            {
+                t1 = Some(*t);
+                break;
+            }
+            // t1 is stamped by the backend, so polling slowly costs no accuracy and leaves
+            // the control thread a core.
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        match t1 {
+            Some(t1) => latencies_ms.push(t1.seconds_since(t0) * 1e3),
+            None => failures += 1,
+        }
+        holds.lock().expect("hold log poisoned").clear();
+        // Released for a moment (still heartbeating), so the next press is a new press.
+        for _ in 0..2 {
+            heartbeat(&handles, clock.as_ref(), false);
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+    let early_ticks = snapshot(&handles).stats.early_ticks;
+    stop.store(true, Ordering::Relaxed);
+    feeder.join().expect("feeder thread");
+    thread.stop();
+    ReleaseResult {
+        latencies_ms,
+        failures,
+        early_ticks,
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Parts 2 and 3: the real console, headless.
+
+fn pipeline_of<'a>(harness: &'a Harness<'_, ConsoleApp>) -> &'a Pipeline {
+    harness
+        .state()
+        .pipeline()
+        .expect("the console has no pipeline")
+}
+
+fn snap(harness: &Harness<'_, ConsoleApp>) -> Arc<ControlSnapshot> {
+    pipeline_of(harness).control.snapshot()
+}
+
+fn step_until(
+    harness: &mut Harness<'_, ConsoleApp>,
+    what: &str,
+    timeout_s: f64,
+    mut done: impl FnMut(&Harness<'_, ConsoleApp>) -> bool,
+) -> bool {
+    let start = Instant::now();
+    while start.elapsed().as_secs_f64() < timeout_s {
+        harness.step();
+        if done(harness) {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let s = snap(harness);
+    println!(
+        "    timed out after {timeout_s} s waiting for {what}; state {:?}, hold {:?}, fault {:?}",
+        s.gate.state, s.gate.hold_reason, s.gate.fault
+    );
+    false
+}
+
+/// A running console on the simulator, armed through the GUI with the space bar held.
+fn running_console(scale: f64) -> Harness<'static, ConsoleApp> {
+    let mut config = ConsoleConfig::default();
+    config.console.task = Task::TissueLift;
+    config.cameras.scale = scale;
+    config.deadman.sources = vec![DeadmanSource::Keyboard];
+    let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
+    let log = SessionLog::start(None, Arc::clone(&clock)).expect("session log");
+    let settings = PipelineSettings {
+        config,
+        clock: Arc::clone(&clock),
+        events: log.event_sender(),
+    };
+    let pipeline =
+        Pipeline::start_simulator(&settings, Task::TissueLift).map_err(|e| e.to_string());
+    let app = ConsoleApp::new(settings, log, pipeline, Task::TissueLift, &[]);
+    let mut harness = Harness::builder()
+        .with_size(egui::vec2(1600.0, 1000.0))
+        .build_ui_state(|ui, app: &mut ConsoleApp| app.ui(ui), app);
+    assert!(
+        step_until(&mut harness, "the policy and all four feeds", 90.0, |h| {
+            let p = pipeline_of(h);
+            snap(h).gate.state == GateState::Idle
+                && p.inference.status().loaded.is_some()
+                && p.control.camera_times.all().len() == 4
+        }),
+        "the console did not come up"
+    );
+    harness.get_by_label("ARM").click();
+    if step_until(&mut harness, "Armed", 10.0, |h| {
+        snap(h).gate.state == GateState::Armed
+    }) {
+        harness.key_down(Key::Space);
+        step_until(&mut harness, "Running", 10.0, |h| {
+            snap(h).gate.state == GateState::Running
+        });
+    }
+    harness
+}
+
+struct JitterResult {
+    lateness_ms: Vec<f64>,
+    overruns: u64,
+    ticks: u64,
+    frames: usize,
+    left_running: Vec<String>,
+    final_state: GateState,
+}
+
+fn bench_jitter(duration_s: f64) -> JitterResult {
+    let mut harness = running_console(0.5);
+    let overruns_before = snap(&harness).stats.overruns;
+    let start = Instant::now();
+    let mut frames = 0;
+    let mut left_running = Vec::new();
+    let mut was_running = true;
+    while start.elapsed().as_secs_f64() < duration_s {
+        harness.step();
+        harness.render().expect("render");
+        frames += 1;
+        let s = snap(&harness);
+        let running = s.gate.state == GateState::Running;
+        if was_running && !running {
+            left_running.push(format!(
+                "at {:.1} s: {:?} (hold {:?}, fault {:?})",
+                start.elapsed().as_secs_f64(),
+                s.gate.state,
+                s.gate.hold_reason,
+                s.gate.fault
+            ));
+        }
+        was_running = running;
+    }
+    let s = snap(&harness);
+    let result = JitterResult {
+        lateness_ms: s.stats.recent_lateness_s.iter().map(|l| l * 1e3).collect(),
+        overruns: s.stats.overruns - overruns_before,
+        ticks: s.stats.ticks,
+        frames,
+        left_running,
+        final_state: s.gate.state,
+    };
+    harness.key_up(Key::Space);
+    harness.step();
+    result
+}
+
+struct FrameResult {
+    step_ms: Vec<f64>,
+    frame_ms: Vec<f64>,
+    fps: Vec<(CameraId, f64, (u32, u32))>,
+    running_frames: usize,
+    final_state: String,
+}
+
+fn bench_frames(frames: usize) -> FrameResult {
+    let mut harness = running_console(1.0);
+    // A few frames to let textures of the native size be created.
+    for _ in 0..5 {
+        harness.step();
+        harness.render().expect("render");
+    }
+    let mut step_ms = Vec::with_capacity(frames);
+    let mut frame_ms = Vec::with_capacity(frames);
+    let mut running_frames = 0;
+    let start = Instant::now();
+    for _ in 0..frames {
+        // Keep the whole run within a few minutes on a slow software rasteriser.
+        if start.elapsed() > Duration::from_secs(60) {
+            break;
+        }
+        let t = Instant::now();
+        harness.step();
+        let stepped = t.elapsed();
+        harness.render().expect("render");
+        let total = t.elapsed();
+        step_ms.push(stepped.as_secs_f64() * 1e3);
+        frame_ms.push(total.as_secs_f64() * 1e3);
+        if snap(&harness).gate.state == GateState::Running {
+            running_frames += 1;
+        }
+    }
+    let feeds = &pipeline_of(&harness).feeds;
+    let fps = CameraId::ALL
+        .iter()
+        .map(|c| {
+            let feed = feeds.get(*c);
+            let size = feed
+                .frame
+                .as_ref()
+                .map_or((0, 0), |f| (f.width_px, f.height_px));
+            (*c, feed.fps, size)
+        })
+        .collect();
+    let s = snap(&harness);
+    let final_state = format!(
+        "{:?} (hold {:?}, fault {:?})",
+        s.gate.state, s.gate.hold_reason, s.gate.fault
+    );
+    harness.key_up(Key::Space);
+    harness.step();
+    FrameResult {
+        final_state,
+        step_ms,
+        frame_ms,
+        fps,
+        running_frames,
+    }
+}
+
+fn main() {
+    let all = Instant::now();
+    println!("SRT Console benchmarks (machines are noisy: medians and percentiles)\n");
+
+    println!(
+        "[1] Deadman release -> first hold command (goal: never more than one period, {PERIOD_MS} ms)"
+    );
+    let release = bench_release(1000);
+    let l = &release.latencies_ms;
+    let over = l.iter().filter(|v| **v > PERIOD_MS).count();
+    println!(
+        "    trials {}  failures {}  median {:.3} ms  p99 {:.3} ms  max {:.3} ms  > {PERIOD_MS} ms: {}  (early ticks {})\n",
+        l.len(),
+        release.failures,
+        quantile(l, 0.5),
+        quantile(l, 0.99),
+        max(l),
+        over,
+        release.early_ticks
+    );
+
+    println!(
+        "[2] Control-loop lateness at 100 Hz, GUI rendering + inference running, scale 0.5 (goal: p99 < 1 ms)"
+    );
+    let jitter = bench_jitter(15.0);
+    let j = &jitter.lateness_ms;
+    println!(
+        "    ticks {} (last {} kept)  GUI frames {}  p50 {:.3} ms  p99 {:.3} ms  max {:.3} ms  overruns {}  final state {:?}",
+        jitter.ticks,
+        j.len(),
+        jitter.frames,
+        quantile(j, 0.5),
+        quantile(j, 0.99),
+        max(j),
+        jitter.overruns,
+        jitter.final_state
+    );
+    for left in &jitter.left_running {
+        println!("    left Running {left}");
+    }
+    println!();
+
+    println!(
+        "[3] GUI frame time, four native-resolution feeds at 30 fps, overlays on (goal: p95 < 16 ms)"
+    );
+    let frames = bench_frames(200);
+    println!(
+        "    frames {} (Running in {})  step p50 {:.2} ms  p95 {:.2} ms  |  step+render p50 {:.2} ms  p95 {:.2} ms",
+        frames.frame_ms.len(),
+        frames.running_frames,
+        quantile(&frames.step_ms, 0.5),
+        quantile(&frames.step_ms, 0.95),
+        quantile(&frames.frame_ms, 0.5),
+        quantile(&frames.frame_ms, 0.95)
+    );
+    println!("    final state {}", frames.final_state);
+    for (camera, fps, (w, h)) in &frames.fps {
+        println!("    feed {camera:?}: {w}x{h} at {fps:.1} fps as the GUI sees it");
+    }
+    println!();
+
+    let verdict = |ok: bool| if ok { "met" } else { "NOT met" };
+    println!("Summary");
+    println!(
+        "| benchmark                         | goal          | p50        | tail                 | max        | result  |"
+    );
+    println!(
+        "|-----------------------------------|---------------|------------|----------------------|------------|---------|"
+    );
+    println!(
+        "| deadman release -> hold ({} trials) | <= 10 ms all  | {:>7.3} ms | p99 {:>9.3} ms     | {:>7.3} ms | {} |",
+        l.len(),
+        quantile(l, 0.5),
+        quantile(l, 0.99),
+        max(l),
+        verdict(over == 0 && release.failures == 0 && !l.is_empty())
+    );
+    println!(
+        "| control lateness, 100 Hz, GUI on  | p99 < 1 ms    | {:>7.3} ms | p99 {:>9.3} ms     | {:>7.3} ms | {} |",
+        quantile(j, 0.5),
+        quantile(j, 0.99),
+        max(j),
+        verdict(quantile(j, 0.99) < 1.0 && jitter.left_running.is_empty())
+    );
+    println!(
+        "| GUI step (ui + tessellation)      | -             | {:>7.2} ms | p95 {:>9.2} ms     | {:>7.2} ms | -       |",
+        quantile(&frames.step_ms, 0.5),
+        quantile(&frames.step_ms, 0.95),
+        max(&frames.step_ms)
+    );
+    println!(
+        "| GUI step + render (lavapipe)      | p95 < 16 ms   | {:>7.2} ms | p95 {:>9.2} ms     | {:>7.2} ms | {} |",
+        quantile(&frames.frame_ms, 0.5),
+        quantile(&frames.frame_ms, 0.95),
+        max(&frames.frame_ms),
+        verdict(quantile(&frames.frame_ms, 0.95) < 16.0)
+    );
+    println!("\ntotal {:.1} s", all.elapsed().as_secs_f64());
+}
