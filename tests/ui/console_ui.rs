@@ -1,5 +1,5 @@
 //! The console's screen driven like an operator would, through AccessKit: the real
-//! simulator, real rendering (egui_kittest on wgpu), the real control loop on its thread.
+//! simulator, real rendering (`egui_kittest` on wgpu), the real control loop on its thread.
 //!
 //! One flow per test process would triple the scene builds, so the whole operator story is
 //! one test: pick the representation, arm, hold the deadman and see Running and motion;

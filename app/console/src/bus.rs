@@ -103,6 +103,17 @@ impl CameraTimes {
     }
 }
 
+/// The `q` quantile (0 to 1, nearest rank) of `values`; 0 when there are none.
+pub fn quantile(values: impl IntoIterator<Item = f64>, q: f64) -> f64 {
+    let mut sorted: Vec<f64> = values.into_iter().collect();
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    sorted.sort_by(f64::total_cmp);
+    let i = ((sorted.len() - 1) as f64 * q.clamp(0.0, 1.0)).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
 /// A camera's position in [`CameraId::ALL`].
 pub fn index_of(camera: CameraId) -> usize {
     CameraId::ALL.iter().position(|c| *c == camera).unwrap_or(0)
@@ -122,6 +133,15 @@ mod tests {
         assert_eq!(slot.take(), None);
         assert_eq!(slot.version(), 2);
         assert_eq!(slot.overwritten(), 1);
+    }
+
+    #[test]
+    #[allow(clippy::float_cmp)] // exact picks from the input
+    fn quantiles_take_the_nearest_rank() {
+        assert_eq!(quantile([], 0.5), 0.0);
+        assert_eq!(quantile([3.0, 1.0, 2.0], 0.5), 2.0);
+        assert_eq!(quantile((1..=100).map(f64::from), 0.99), 99.0);
+        assert_eq!(quantile([5.0, 1.0], 1.0), 5.0);
     }
 
     #[test]

@@ -146,7 +146,7 @@ pub fn run(args: &ConsoleArgs) -> Result<()> {
     };
     let task = config.console.task;
     if args.headless {
-        return headless(args, &settings, log, task);
+        return headless(args, &settings, &log, task);
     }
     let pipeline = Pipeline::start_simulator(&settings, task).map_err(|e| e.to_string());
     let mut app = ConsoleApp::new(settings, log, pipeline, task, &args.policy_dirs);
@@ -225,7 +225,7 @@ fn wait_for<T>(timeout: Duration, mut f: impl FnMut() -> Option<T>) -> Option<T>
 fn headless(
     args: &ConsoleArgs,
     settings: &PipelineSettings,
-    log: SessionLog,
+    log: &SessionLog,
     task: Task,
 ) -> Result<()> {
     if !(args.duration_s > 0.0 && args.duration_s < 3600.0) {
@@ -328,13 +328,7 @@ fn headless(
             _ => 0.0,
         }
     };
-    let mut lateness: Vec<f64> = s.stats.recent_lateness_s.iter().copied().collect();
-    lateness.sort_by(f64::total_cmp);
-    let p99 = lateness
-        .get(((lateness.len() as f64) * 0.99) as usize)
-        .or(lateness.last())
-        .copied()
-        .unwrap_or(0.0);
+    let p99 = s.stats.lateness_quantile_s(0.99);
     let report = HeadlessReport {
         task: task.id().to_owned(),
         policy: loaded.info.name.clone(),

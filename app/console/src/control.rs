@@ -10,7 +10,7 @@
 
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender, TryRecvError, TrySendError};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
@@ -214,6 +214,13 @@ pub struct TickStats {
     pub recent_lateness_s: VecDeque<f64>,
     /// The last tick's own duration, seconds.
     pub last_duration_s: f64,
+}
+
+impl TickStats {
+    /// The `q` quantile of the recent lateness, seconds.
+    pub fn lateness_quantile_s(&self, q: f64) -> f64 {
+        crate::bus::quantile(self.recent_lateness_s.iter().copied(), q)
+    }
 }
 
 /// What was sent this tick.
@@ -569,11 +576,8 @@ impl ControlLoop {
         for message in pending {
             self.handle_message(now, message);
         }
-        loop {
-            match self.messages.try_recv() {
-                Ok(message) => self.handle_message(now, message),
-                Err(TryRecvError::Empty | TryRecvError::Disconnected) => break,
-            }
+        while let Ok(message) = self.messages.try_recv() {
+            self.handle_message(now, message);
         }
 
         // 3. Chunks from inference: executed only while Running (others were previews).

@@ -532,13 +532,7 @@ impl ConsoleApp {
         if let Some(s) = snapshot {
             ui.add_space(8.0);
             ui.heading("Control loop");
-            let mut lateness: Vec<f64> = s.stats.recent_lateness_s.iter().copied().collect();
-            lateness.sort_by(f64::total_cmp);
-            let p99 = lateness
-                .get(((lateness.len() as f64) * 0.99) as usize)
-                .or(lateness.last())
-                .copied()
-                .unwrap_or(0.0);
+            let p99 = s.stats.lateness_quantile_s(0.99);
             ui.label(format!(
                 "{} ticks, p99 lateness {:.2} ms, {} overruns",
                 s.stats.ticks,

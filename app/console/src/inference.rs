@@ -33,7 +33,7 @@ use srt_sim::backend::SnapshotHandle;
 use srt_sim::scripted_policy::{ScriptedPolicy, ScriptedPolicyConfig};
 use srt_sim::tasks::{Task, TaskSpec};
 
-use crate::bus::{Latest, lock};
+use crate::bus::{Latest, lock, quantile};
 use crate::cameras::Feeds;
 use crate::control::{ChunkMessage, ControlHandles, QueryPurpose, QueryRequest};
 
@@ -234,14 +234,6 @@ impl Drop for InferenceThread {
     }
 }
 
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return 0.0;
-    }
-    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
-    sorted[i.min(sorted.len() - 1)]
-}
-
 fn run(
     context: &InferenceContext,
     commands: &Receiver<Command>,
@@ -303,8 +295,6 @@ fn run(
                     durations_ms.pop_front();
                 }
                 durations_ms.push_back(ms);
-                let mut sorted: Vec<f64> = durations_ms.iter().copied().collect();
-                sorted.sort_by(f64::total_cmp);
                 let display = DisplayChunk {
                     targets: Arc::clone(&chunk.targets),
                     observed_at: chunk.observed_at,
@@ -313,8 +303,8 @@ fn run(
                 context.control.chunks.put(ChunkMessage::Chunk(chunk));
                 let mut s = lock(status);
                 s.latency = Latency {
-                    median_ms: percentile(&sorted, 0.5),
-                    p95_ms: percentile(&sorted, 0.95),
+                    median_ms: quantile(durations_ms.iter().copied(), 0.5),
+                    p95_ms: quantile(durations_ms.iter().copied(), 0.95),
                     last_ms: ms,
                     queries: s.latency.queries + 1,
                 };
