@@ -5,7 +5,7 @@
 //! one test: pick the representation, arm, hold the deadman and see Running and motion;
 //! release and see Holding with no further motion commands; press again and see motion
 //! resume from the current pose; stop (a fault), acknowledge it, and return to Idle. It also
-//! renders the main screen to `screenshots/console/main.png` and checks that the feeds and
+//! renders the main screen (into `screenshots/console/main.png` with `UPDATE_SNAPSHOTS=1`) and checks that the feeds and
 //! the predicted chunks are on it.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
@@ -20,8 +20,6 @@ use egui_kittest::kittest::Queryable;
 use srt_console::config::ConsoleConfig;
 use srt_console::control::{ControlSnapshot, SentCommand};
 use srt_console::gui::ConsoleApp;
-use srt_console::pipeline::{Pipeline, PipelineSettings};
-use srt_console::session_log::SessionLog;
 use srt_core::frames::{ArmId, translation_distance_m};
 use srt_core::safety::GateState;
 use srt_core::time::{Clock, MonotonicClock};
@@ -87,16 +85,8 @@ fn operator_flow_arm_run_hold_resume_fault_acknowledge() {
     config.deadman.sources = vec![srt_core::safety::DeadmanSource::Keyboard];
     let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
     let log_dir = std::env::temp_dir().join(format!("srt-ui-{}", std::process::id()));
-    let log = SessionLog::start(Some(&log_dir), Arc::clone(&clock)).unwrap();
-    let log_path = log.path().unwrap().to_path_buf();
-    let settings = PipelineSettings {
-        config,
-        clock: Arc::clone(&clock),
-        events: log.event_sender(),
-    };
-    let pipeline =
-        Pipeline::start_simulator(&settings, Task::TissueLift).map_err(|e| e.to_string());
-    let app = ConsoleApp::new(settings, log, pipeline, Task::TissueLift, &[]);
+    let app = ConsoleApp::launch(config, clock, Some(&log_dir), &[]).unwrap();
+    let log_path = app.log().path().unwrap().to_path_buf();
     let mut harness = Harness::builder()
         .with_size(egui::vec2(1600.0, 1000.0))
         .build_ui_state(|ui, app: &mut ConsoleApp| app.ui(ui), app);
@@ -211,7 +201,12 @@ fn operator_flow_arm_run_hold_resume_fault_acknowledge() {
     }
     assert_eq!(snapshot(&harness).gate.state, GateState::Running);
     let image = harness.render().unwrap();
-    let out = Path::new(env!("CARGO_MANIFEST_DIR")).join("../screenshots/console/main.png");
+    // The committed picture is refreshed on request only, so a test run leaves the tree clean.
+    let out = if std::env::var_os("UPDATE_SNAPSHOTS").is_some() {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../screenshots/console/main.png")
+    } else {
+        std::env::temp_dir().join(format!("srt-console-main-{}.png", std::process::id()))
+    };
     image.save(&out).unwrap();
     assert_screen_has_feeds_and_chunks(&image);
 

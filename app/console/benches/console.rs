@@ -23,8 +23,7 @@ use srt_console::control::{
     self, ChunkMessage, ControlConfig, ControlHandles, ControlLoop, ControlMessage, ControlSnapshot,
 };
 use srt_console::gui::ConsoleApp;
-use srt_console::pipeline::{Pipeline, PipelineSettings};
-use srt_console::session_log::SessionLog;
+use srt_console::pipeline::Pipeline;
 use srt_core::backend::{
     ArmCommand, ArmState, BackendError, RobotBackend, RobotCommand, RobotState,
 };
@@ -335,15 +334,7 @@ fn running_console(scale: f64) -> Harness<'static, ConsoleApp> {
     config.cameras.scale = scale;
     config.deadman.sources = vec![DeadmanSource::Keyboard];
     let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
-    let log = SessionLog::start(None, Arc::clone(&clock)).expect("session log");
-    let settings = PipelineSettings {
-        config,
-        clock: Arc::clone(&clock),
-        events: log.event_sender(),
-    };
-    let pipeline =
-        Pipeline::start_simulator(&settings, Task::TissueLift).map_err(|e| e.to_string());
-    let app = ConsoleApp::new(settings, log, pipeline, Task::TissueLift, &[]);
+    let app = ConsoleApp::launch(config, clock, None, &[]).expect("session log");
     let mut harness = Harness::builder()
         .with_size(egui::vec2(1600.0, 1000.0))
         .build_ui_state(|ui, app: &mut ConsoleApp| app.ui(ui), app);

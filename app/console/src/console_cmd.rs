@@ -134,22 +134,19 @@ pub fn run(args: &ConsoleArgs) -> Result<()> {
     let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
     let log_dir =
         (!config.console.log_dir.as_os_str().is_empty()).then(|| config.console.log_dir.clone());
-    let log = SessionLog::start(log_dir.as_deref(), Arc::clone(&clock))?;
-    log.note(format!(
-        "settings: {}",
-        serde_json::to_string(&config).unwrap_or_default()
-    ));
-    let settings = PipelineSettings {
-        config: config.clone(),
-        clock: Arc::clone(&clock),
-        events: log.event_sender(),
-    };
-    let task = config.console.task;
+    let settings_text = serde_json::to_string(&config).unwrap_or_default();
     if args.headless {
-        return headless(args, &settings, &log, task);
+        let log = SessionLog::start(log_dir.as_deref(), Arc::clone(&clock))?;
+        log.note(format!("settings: {settings_text}"));
+        let settings = PipelineSettings {
+            config: config.clone(),
+            clock: Arc::clone(&clock),
+            events: log.event_sender(),
+        };
+        return headless(args, &settings, &log, config.console.task);
     }
-    let pipeline = Pipeline::start_simulator(&settings, task).map_err(|e| e.to_string());
-    let mut app = ConsoleApp::new(settings, log, pipeline, task, &args.policy_dirs);
+    let mut app = ConsoleApp::launch(config, clock, log_dir.as_deref(), &args.policy_dirs)?;
+    app.log().note(format!("settings: {settings_text}"));
     if let Some(p) = &args.policy
         && p != "scripted"
         && !app.select_policy(p)

@@ -124,6 +124,32 @@ impl ConsoleApp {
         }
     }
 
+    /// Starts everything for `config`: the session log (in `log_dir`, or memory only), the
+    /// simulator pipeline for `config.console.task`, and the screen over them. A pipeline that
+    /// fails to start is shown on the screen, not returned.
+    pub fn launch(
+        config: crate::config::ConsoleConfig,
+        clock: Arc<dyn srt_core::time::Clock>,
+        log_dir: Option<&std::path::Path>,
+        extra_policy_dirs: &[PathBuf],
+    ) -> Result<ConsoleApp, crate::session_log::LogError> {
+        let log = SessionLog::start(log_dir, Arc::clone(&clock))?;
+        let task = config.console.task;
+        let settings = PipelineSettings {
+            config,
+            clock,
+            events: log.event_sender(),
+        };
+        let pipeline = Pipeline::start_simulator(&settings, task).map_err(|e| e.to_string());
+        Ok(ConsoleApp::new(
+            settings,
+            log,
+            pipeline,
+            task,
+            extra_policy_dirs,
+        ))
+    }
+
     /// The running pipeline, if any.
     pub fn pipeline(&self) -> Option<&Pipeline> {
         self.pipeline.as_ref()

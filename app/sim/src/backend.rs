@@ -291,7 +291,7 @@ impl SimBackend {
 
     /// The newest snapshot and its stamp; see [`SnapshotHandle::take`].
     pub fn take_snapshot(&self) -> Option<(Simulator, Timestamp)> {
-        lock(&self.shared.snapshot).take()
+        self.snapshot_handle().take()
     }
 
     /// How many times the simulation fell too far behind the clock and skipped ahead.

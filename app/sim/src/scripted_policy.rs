@@ -50,7 +50,7 @@
 use srt_core::backend::{ArmCommand, RobotCommand};
 use srt_core::frames::{ArmId, ArmTarget, Bimanual, BimanualTarget, Pose, pose_is_finite};
 use srt_core::representation::{
-    ACTION_DIM, ARM_DIM, ActionRepresentation, ActionVector, DecodeError, decode_arm, encode_arm,
+    ActionRepresentation, ActionVector, DecodeError, decode_action, encode_action,
 };
 use thiserror::Error;
 
@@ -351,17 +351,10 @@ impl ScriptedPolicy {
                     obs.true_camera_from_tool,
                 )
             };
-            let mut action = [0.0; ACTION_DIM];
             let desired = Bimanual::new(ArmId::Psm1, ArmId::Psm2)
                 .map(|_, arm| true_desired(measured.get(arm), truth.get(arm), goals.get(arm)));
-            let decoded = Bimanual::new(ArmId::Psm1, ArmId::Psm2)
-                .map(|_, arm| {
-                    let v = encode_arm(self.representation, true0.get(arm), desired.get(arm));
-                    action[arm.index() * ARM_DIM..(arm.index() + 1) * ARM_DIM].copy_from_slice(&v);
-                    decode_arm(self.representation, measured0.get(arm), &v)
-                        .map_err(|kind| DecodeError { step: j, arm, kind })
-                })
-                .transpose()?;
+            let action = encode_action(self.representation, &true0, &desired);
+            let decoded = decode_action(self.representation, &measured0, &action, j)?;
             for (arm, target) in decoded.iter() {
                 // A refusal is the real robot's too; the console sees it in the state.
                 let _ = copy.robot_mut().command(RobotCommand {
