@@ -217,31 +217,44 @@ pub fn visuals() -> Visuals {
     v.selection.bg_fill = HOLDING;
     v.selection.stroke = Stroke::new(1.0, TEXT_STRONG);
 
+    // Fill, outline and text of each interaction state.
+    let style = |w: &mut egui::style::WidgetVisuals, fill, outline: Stroke, text: Stroke| {
+        w.bg_fill = fill;
+        w.weak_bg_fill = fill;
+        w.bg_stroke = outline;
+        w.fg_stroke = text;
+    };
     let w = &mut v.widgets;
-    w.noninteractive.bg_fill = BG_PANEL;
-    w.noninteractive.weak_bg_fill = BG_PANEL;
-    w.noninteractive.bg_stroke = Stroke::new(1.0, OUTLINE);
-    w.noninteractive.fg_stroke = Stroke::new(1.0, TEXT);
-
-    w.inactive.bg_fill = BG_WIDGET;
-    w.inactive.weak_bg_fill = BG_WIDGET;
-    w.inactive.bg_stroke = Stroke::new(1.0, OUTLINE);
-    w.inactive.fg_stroke = Stroke::new(1.0, TEXT);
-
-    w.hovered.bg_fill = BG_HOVER;
-    w.hovered.weak_bg_fill = BG_HOVER;
-    w.hovered.bg_stroke = Stroke::new(1.0, TEXT_DIM);
-    w.hovered.fg_stroke = Stroke::new(1.5, TEXT_STRONG);
-
-    w.active.bg_fill = BG_ACTIVE;
-    w.active.weak_bg_fill = BG_ACTIVE;
-    w.active.bg_stroke = Stroke::new(1.0, TEXT);
-    w.active.fg_stroke = Stroke::new(2.0, TEXT_STRONG);
-
-    w.open.bg_fill = BG_WIDGET;
-    w.open.weak_bg_fill = BG_WIDGET;
-    w.open.bg_stroke = Stroke::new(1.0, TEXT_DIM);
-    w.open.fg_stroke = Stroke::new(1.0, TEXT_STRONG);
+    style(
+        &mut w.noninteractive,
+        BG_PANEL,
+        Stroke::new(1.0, OUTLINE),
+        Stroke::new(1.0, TEXT),
+    );
+    style(
+        &mut w.inactive,
+        BG_WIDGET,
+        Stroke::new(1.0, OUTLINE),
+        Stroke::new(1.0, TEXT),
+    );
+    style(
+        &mut w.hovered,
+        BG_HOVER,
+        Stroke::new(1.0, TEXT_DIM),
+        Stroke::new(1.5, TEXT_STRONG),
+    );
+    style(
+        &mut w.active,
+        BG_ACTIVE,
+        Stroke::new(1.0, TEXT),
+        Stroke::new(2.0, TEXT_STRONG),
+    );
+    style(
+        &mut w.open,
+        BG_WIDGET,
+        Stroke::new(1.0, TEXT_DIM),
+        Stroke::new(1.0, TEXT_STRONG),
+    );
     v
 }
 
@@ -276,14 +289,7 @@ mod tests {
 
     #[test]
     fn every_state_has_its_own_colour() {
-        let states = [
-            GateState::Disconnected,
-            GateState::Idle,
-            GateState::Armed,
-            GateState::Running,
-            GateState::Holding,
-            GateState::Fault,
-        ];
+        let states = GateState::ALL;
         for (i, a) in states.iter().enumerate() {
             for b in &states[i + 1..] {
                 assert_ne!(state_colour(*a), state_colour(*b));

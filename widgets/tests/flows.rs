@@ -16,14 +16,7 @@ use srt_widgets::{
     StateBanner, theme,
 };
 
-const ALL_STATES: [GateState; 6] = [
-    GateState::Disconnected,
-    GateState::Idle,
-    GateState::Armed,
-    GateState::Running,
-    GateState::Holding,
-    GateState::Fault,
-];
+const ALL_STATES: [GateState; 6] = GateState::ALL;
 
 fn ready_arm() -> ArmState {
     ArmState::ready(

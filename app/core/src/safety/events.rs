@@ -29,6 +29,16 @@ pub enum GateState {
 }
 
 impl GateState {
+    /// Every state, in the order the spec introduces them.
+    pub const ALL: [GateState; 6] = [
+        GateState::Disconnected,
+        GateState::Idle,
+        GateState::Armed,
+        GateState::Running,
+        GateState::Holding,
+        GateState::Fault,
+    ];
+
     /// The banner text.
     pub const fn label(self) -> &'static str {
         match self {
