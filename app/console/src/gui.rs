@@ -71,6 +71,10 @@ pub struct ConsoleApp {
     message_error: Option<String>,
     /// GUI frame durations.
     pub frame_times: FrameTimes,
+    /// Whether the theme has been applied to the context.
+    themed: bool,
+    /// Frames older than this show as stale (the gate's freshness limit), seconds.
+    stale_after_s: f64,
 }
 
 const TASKS: [Task; 3] = Task::ALL;
@@ -104,6 +108,7 @@ impl ConsoleApp {
             Err(e) => (None, Some(e)),
         };
         log.note(format!("console started on task {}", task.id()));
+        let settings_stale_after_s = settings.config.safety_config().max_frame_age_s;
         ConsoleApp {
             representation: settings.config.console.representation,
             settings,
@@ -121,6 +126,8 @@ impl ConsoleApp {
             event_filter: String::new(),
             message_error: None,
             frame_times: FrameTimes::default(),
+            themed: false,
+            stale_after_s: settings_stale_after_s,
         }
     }
 
@@ -291,7 +298,10 @@ impl ConsoleApp {
     /// Draws one frame of the console.
     pub fn ui(&mut self, ui: &mut Ui) {
         let started = std::time::Instant::now();
-        theme::apply(ui.ctx());
+        if !self.themed {
+            theme::apply(ui.ctx());
+            self.themed = true;
+        }
         self.poll_switch();
         // Live video: always draw the next frame.
         ui.ctx().request_repaint();
@@ -604,8 +614,6 @@ impl ConsoleApp {
     }
 
     fn log_panel(&mut self, ui: &mut Ui, snapshot: Option<&ControlSnapshot>) {
-        let recent = self.log.recent();
-        let events: Vec<_> = crate::bus::lock(&recent).events.iter().cloned().collect();
         if let Some(s) = snapshot
             && s.dropped_events > 0
         {
@@ -617,7 +625,13 @@ impl ConsoleApp {
                 ),
             );
         }
-        EventLog::new(&events).filter(&mut self.event_filter).ui(ui);
+        // Drawn under the log's lock (no copy of thousands of events per frame); only the
+        // log writer waits on it, never the control loop.
+        let recent = self.log.recent();
+        let mut recent = crate::bus::lock(&recent);
+        EventLog::new(recent.events.make_contiguous())
+            .filter(&mut self.event_filter)
+            .ui(ui);
     }
 
     fn feeds(&mut self, ui: &mut Ui, snapshot: Option<&ControlSnapshot>, status: &InferenceStatus) {
@@ -679,7 +693,7 @@ impl ConsoleApp {
                     let mut widget = CameraFeed::new(camera, image)
                         .no_signal_reason(&reason)
                         .timing(age_s, feed.fps)
-                        .stale_after_s(self.settings.config.safety_config().max_frame_age_s)
+                        .stale_after_s(self.stale_after_s)
                         .layers(self.layers)
                         .size(cell)
                         .overlay(FeedOverlay {
