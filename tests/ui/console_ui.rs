@@ -26,6 +26,10 @@ use srt_core::time::{Clock, MonotonicClock};
 use srt_sim::tasks::Task;
 use srt_widgets::StateBanner;
 
+/// The two flows run one at a time: each runs a real-time simulator, renderer and control
+/// loop, and two at once on a 2-core machine starve each other's deadlines.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn snapshot(harness: &Harness<'_, ConsoleApp>) -> Arc<ControlSnapshot> {
     harness.state().pipeline().unwrap().control.snapshot()
 }
@@ -79,6 +83,9 @@ fn pick(harness: &mut Harness<'_, ConsoleApp>, picker: &str, option: &str) {
 
 #[test]
 fn operator_flow_arm_run_hold_resume_fault_acknowledge() {
+    let _serial = ONE_AT_A_TIME
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
     let mut config = ConsoleConfig::default();
     config.console.task = Task::TissueLift;
     config.cameras.scale = 0.25;
@@ -199,7 +206,14 @@ fn operator_flow_arm_run_hold_resume_fault_acknowledge() {
         harness.step();
         std::thread::sleep(Duration::from_millis(15));
     }
-    assert_eq!(snapshot(&harness).gate.state, GateState::Running);
+    let s = snapshot(&harness);
+    assert_eq!(
+        s.gate.state,
+        GateState::Running,
+        "{:?} {:?}",
+        s.gate.fault,
+        s.gate.hold_reason
+    );
     let image = harness.render().unwrap();
     // The committed picture is refreshed on request only, so a test run leaves the tree clean.
     let out = if std::env::var_os("UPDATE_SNAPSHOTS").is_some() {
@@ -278,4 +292,186 @@ fn assert_screen_has_feeds_and_chunks(image: &image::RgbaImage) {
         psm1 > 20 && psm2 > 20,
         "chunk overlays missing: {psm1} PSM1, {psm2} PSM2 pixels"
     );
+}
+
+/// Trained bundles, a rejected bundle, teleoperation and the task picker, through the
+/// screen: a bundle shows its manifest and locks its representation, runs previews with
+/// live latency once armed; a malformed bundle is refused with the field named and cannot be
+/// armed; the clutch moves a tool in Idle and nothing moves without it; a new task rebuilds
+/// the scene.
+#[test]
+fn bundles_rejections_teleoperation_and_task_switch() {
+    let _serial = ONE_AT_A_TIME
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    // A copy of the tiny ACT bundle with a representation no policy has.
+    let broken = std::env::temp_dir().join(format!("srt-ui-bundles-{}", std::process::id()));
+    let broken_bundle = broken.join("broken_act");
+    std::fs::create_dir_all(&broken_bundle).unwrap();
+    std::fs::copy(
+        root.join("policies/bundles/act_tiny/act.onnx"),
+        broken_bundle.join("act.onnx"),
+    )
+    .unwrap();
+    let manifest = std::fs::read_to_string(root.join("policies/bundles/act_tiny/manifest.toml"))
+        .unwrap()
+        .replace(
+            "representation = \"hybrid_relative\"",
+            "representation = \"polar\"",
+        );
+    std::fs::write(broken_bundle.join("manifest.toml"), manifest).unwrap();
+
+    let mut config = ConsoleConfig::default();
+    config.console.task = Task::TissueLift;
+    config.cameras.scale = 0.25;
+    config.policies.dirs = vec![root.join("policies/bundles")];
+    let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
+    let app = ConsoleApp::launch(config, clock, None, std::slice::from_ref(&broken)).unwrap();
+    let mut harness = Harness::builder()
+        .with_size(egui::vec2(1600.0, 1000.0))
+        .build_ui_state(|ui, app: &mut ConsoleApp| app.ui(ui), app);
+    step_until(&mut harness, "Idle and four feeds", 30.0, |h| {
+        shows_state(h, GateState::Idle)
+            && h.state()
+                .pipeline()
+                .unwrap()
+                .control
+                .camera_times
+                .all()
+                .len()
+                == 4
+    });
+
+    // Teleoperation: hold the clutch (C) and D: PSM1 moves right in the camera frame.
+    let before = snapshot(&harness).robot.clone().unwrap().measured_poses();
+    harness.key_down(Key::C);
+    harness.key_down(Key::D);
+    let until = Instant::now() + Duration::from_millis(500);
+    while Instant::now() < until {
+        harness.step();
+        std::thread::sleep(Duration::from_millis(15));
+    }
+    harness.key_up(Key::D);
+    harness.key_up(Key::C);
+    step_until(&mut harness, "teleop to stop", 2.0, |h| {
+        !snapshot(h).teleop_active
+    });
+    let after = snapshot(&harness).robot.clone().unwrap().measured_poses();
+    let dx_m = after.psm1.translation.x - before.psm1.translation.x;
+    assert!(dx_m > 0.003, "PSM1 moved {:.2} mm right", dx_m * 1e3);
+    assert!(
+        translation_distance_m(&after.psm2, &before.psm2) < 0.0005,
+        "the other arm stayed"
+    );
+    // Without the clutch the keys move nothing.
+    harness.key_down(Key::D);
+    for _ in 0..10 {
+        harness.step();
+        std::thread::sleep(Duration::from_millis(15));
+        assert!(
+            !snapshot(&harness).teleop_active,
+            "moved without the clutch"
+        );
+    }
+    harness.key_up(Key::D);
+
+    // The trained bundle: its manifest on the card, its representation fixed.
+    pick(&mut harness, "Policy", "Bundle: act_tiny");
+    step_until(&mut harness, "act_tiny to load", 60.0, |h| {
+        let s = h.state().pipeline().unwrap().inference.status();
+        s.loaded.is_some_and(|l| l.info.name == "act_tiny") || s.rejected.is_some()
+    });
+    let status = harness.state().pipeline().unwrap().inference.status();
+    assert!(status.rejected.is_none(), "{:?}", status.rejected);
+    assert!(
+        harness
+            .query_all_by_label_contains("fixed by bundle `act_tiny`")
+            .next()
+            .is_some(),
+        "the representation lock says why"
+    );
+    assert!(
+        harness
+            .query_all_by_label_contains("knot_tying")
+            .next()
+            .is_some()
+    );
+    assert!(
+        harness
+            .query_all_by_label_contains("trained for knot_tying, but the scene is tissue_lift")
+            .next()
+            .is_some()
+    );
+    harness.get_by_label("ARM").click();
+    step_until(&mut harness, "Armed with act_tiny", 5.0, |h| {
+        shows_state(h, GateState::Armed)
+    });
+    step_until(&mut harness, "preview queries with latency", 20.0, |h| {
+        h.state()
+            .pipeline()
+            .unwrap()
+            .inference
+            .status()
+            .latency
+            .queries
+            >= 3
+    });
+    assert_eq!(
+        snapshot(&harness).servo_commands,
+        0,
+        "previews never move the robot"
+    );
+    harness.get_by_label("DISARM").click();
+    step_until(&mut harness, "Idle after disarming", 5.0, |h| {
+        shows_state(h, GateState::Idle)
+    });
+
+    // The malformed bundle: refused with the field named; ARM does nothing.
+    pick(&mut harness, "Policy", "Bundle: broken_act");
+    step_until(&mut harness, "the broken bundle's verdict", 30.0, |h| {
+        h.state()
+            .pipeline()
+            .unwrap()
+            .inference
+            .status()
+            .rejected
+            .is_some()
+    });
+    let reason = harness
+        .state()
+        .pipeline()
+        .unwrap()
+        .inference
+        .status()
+        .rejected
+        .unwrap();
+    assert!(
+        reason.contains("polar") && reason.contains("manifest.toml"),
+        "{reason}"
+    );
+    assert!(
+        harness
+            .query_all_by_label_contains("Rejected")
+            .next()
+            .is_some()
+    );
+    harness.get_by_label("ARM").click();
+    for _ in 0..10 {
+        harness.step();
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(
+        shows_state(&harness, GateState::Idle),
+        "a rejected bundle was armed"
+    );
+
+    // The task picker rebuilds the scene.
+    pick(&mut harness, "Task", "Knot tying");
+    step_until(&mut harness, "the knot scene", 60.0, |h| {
+        h.state()
+            .pipeline()
+            .is_some_and(|p| p.task == Task::KnotTying)
+            && shows_state(h, GateState::Idle)
+    });
 }

@@ -208,7 +208,7 @@ impl<'a> CameraFeed<'a> {
     /// Draws the feed.
     pub fn ui(self, ui: &mut Ui) -> Response {
         let size = self.size.unwrap_or_else(|| ui.available_size());
-        let (rect, response) = ui.allocate_exact_size(size, Sense::hover());
+        let (rect, response) = ui.allocate_exact_size(size, Sense::drag());
         let label = Self::accessible_label(self.camera);
         response.widget_info(|| WidgetInfo::labeled(Role::Image, true, &label));
         if !ui.is_rect_visible(rect) {

@@ -25,6 +25,7 @@ use crate::control::{ControlMessage, ControlSnapshot};
 use crate::inference::{DisplayChunk, InferenceStatus, PolicySource};
 use crate::pipeline::{Pipeline, PipelineSettings, find_bundles};
 use crate::session_log::SessionLog;
+use crate::teleop::{Teleop, TeleopInput, TeleopSpeeds};
 
 /// One entry of the policy picker.
 #[derive(Debug, Clone, PartialEq)]
@@ -67,6 +68,11 @@ pub struct ConsoleApp {
     textures: [Option<(TextureHandle, u64)>; 4],
     layers: FeedLayers,
     on_screen_held: bool,
+    teleop_arm: ArmId,
+    teleop: Teleop,
+    teleop_speeds: TeleopSpeeds,
+    /// A right-drag on a feed this frame, points (teleoperation in the image plane).
+    drag_points: egui::Vec2,
     event_filter: String,
     message_error: Option<String>,
     /// GUI frame durations.
@@ -123,6 +129,10 @@ impl ConsoleApp {
             textures: Default::default(),
             layers: FeedLayers::default(),
             on_screen_held: false,
+            teleop_arm: ArmId::Psm1,
+            teleop: Teleop::default(),
+            teleop_speeds: TeleopSpeeds::default(),
+            drag_points: egui::Vec2::ZERO,
             event_filter: String::new(),
             message_error: None,
             frame_times: FrameTimes::default(),
@@ -350,8 +360,10 @@ impl ConsoleApp {
             self.feeds(ui, snapshot.as_deref(), &status);
         });
 
-        // Heartbeats for the sources this screen owns, every frame, held or not.
         let now = self.now();
+        self.teleoperate(ui, typing, state, snapshot.as_deref(), now);
+
+        // Heartbeats for the sources this screen owns, every frame, held or not.
         let samples = [
             DeadmanSample {
                 source: DeadmanSource::Keyboard,
@@ -372,6 +384,53 @@ impl ConsoleApp {
             times.pop_front();
         }
         times.push_back(started.elapsed().as_secs_f64());
+    }
+
+    /// Keyboard and mouse teleoperation of the selected arm, only while no policy is armed:
+    /// hold C (the clutch); W/S up/down and A/D left/right in the image, R/F in/out, E/Q
+    /// open/close the jaw; or drag with the right button on a feed (dragging is the clutch).
+    fn teleoperate(
+        &mut self,
+        ui: &Ui,
+        typing: bool,
+        state: GateState,
+        snapshot: Option<&ControlSnapshot>,
+        now: Timestamp,
+    ) {
+        use egui::Key;
+        let drag = std::mem::take(&mut self.drag_points);
+        let key = |k: Key| !typing && ui.input(|i| i.key_down(k));
+        let axis = |plus: Key, minus: Key| {
+            f64::from(u8::from(key(plus))) - f64::from(u8::from(key(minus)))
+        };
+        if !typing {
+            if key(Key::Num1) {
+                self.teleop_arm = ArmId::Psm1;
+            } else if key(Key::Num2) {
+                self.teleop_arm = ArmId::Psm2;
+            }
+        }
+        let input = TeleopInput {
+            clutch: state == GateState::Idle && (key(Key::C) || drag != egui::Vec2::ZERO),
+            velocity: [
+                axis(Key::D, Key::A),
+                axis(Key::S, Key::W),
+                axis(Key::R, Key::F),
+            ],
+            displacement_m: [
+                f64::from(drag.x) * self.teleop_speeds.drag_m_per_point,
+                f64::from(drag.y) * self.teleop_speeds.drag_m_per_point,
+                0.0,
+            ],
+            jaw: axis(Key::E, Key::Q),
+        };
+        let robot = snapshot.and_then(|s| s.robot.as_ref());
+        if let Some(goal) =
+            self.teleop
+                .update(self.teleop_arm, &input, &self.teleop_speeds, robot, now)
+        {
+            self.send(ControlMessage::Teleop(goal));
+        }
     }
 
     fn top_bar(
@@ -446,7 +505,7 @@ impl ConsoleApp {
         snapshot: Option<&ControlSnapshot>,
         status: &InferenceStatus,
     ) {
-        ui.heading("Task");
+        ui.heading("Setup");
         let labels: Vec<String> = TASKS.iter().map(|t| t.label().to_owned()).collect();
         let mut task_index = TASKS.iter().position(|t| *t == self.task).unwrap_or(0);
         let lock_task = if engaged {
@@ -466,8 +525,7 @@ impl ConsoleApp {
             self.switch_task(task);
         }
 
-        ui.add_space(8.0);
-        ui.heading("Policy");
+        ui.add_space(4.0);
         let labels: Vec<String> = self.policies.iter().map(|p| p.label.clone()).collect();
         let mut index = self.policy_index;
         Picker::new("Policy", &labels, &mut index)
@@ -556,6 +614,27 @@ impl ConsoleApp {
         }
         if let Some(why) = &status.waiting_for {
             ui.colored_label(theme::WARNING, why);
+        }
+
+        ui.add_space(8.0);
+        ui.heading("Teleoperation");
+        let arm_labels = vec!["PSM1".to_owned(), "PSM2".to_owned()];
+        let mut arm_index = ArmId::ALL
+            .iter()
+            .position(|a| *a == self.teleop_arm)
+            .unwrap_or(0);
+        Picker::new("Teleop arm", &arm_labels, &mut arm_index)
+            .locked(engaged.then_some("teleoperation only while no policy is armed"))
+            .ui(ui);
+        if let Some(arm) = ArmId::ALL.get(arm_index) {
+            self.teleop_arm = *arm;
+        }
+        ui.small("Hold C (clutch): W/A/S/D in the image, R/F in/out, E/Q open/close the jaw, 1/2 pick the arm. Or drag on a feed with the right button.");
+        if self.teleop.engaged() {
+            ui.colored_label(
+                theme::OK,
+                format!("clutch engaged: moving {}", self.teleop_arm),
+            );
         }
 
         ui.add_space(8.0);
@@ -711,7 +790,10 @@ impl ConsoleApp {
                             camera_from_action: endoscope_from_camera.inverse(),
                         });
                     }
-                    widget.ui(ui);
+                    let response = widget.ui(ui);
+                    if response.dragged_by(egui::PointerButton::Secondary) {
+                        self.drag_points += response.drag_delta();
+                    }
                     if i % 2 == 1 {
                         ui.end_row();
                     }

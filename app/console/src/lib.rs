@@ -18,3 +18,4 @@ pub mod gui;
 pub mod inference;
 pub mod pipeline;
 pub mod session_log;
+pub mod teleop;

@@ -1,0 +1,255 @@
+//! Teleoperation in the simulator, for demonstrations without a robot's master console: the
+//! keyboard, the mouse or a gamepad moves one PSM in the camera frame and opens and closes
+//! its jaw, while a clutch is held.
+//!
+//! This module turns operator input into goals; the control loop obeys them only while no
+//! policy is engaged, and moves at most one step limit per tick toward them. Engaging the
+//! clutch starts the goal at the measured pose, so the tool never jumps; releasing it stops
+//! the goals, and a stale goal moves nothing.
+
+use nalgebra::Vector3;
+use srt_core::backend::RobotState;
+use srt_core::frames::{ArmId, ArmTarget};
+use srt_core::time::Timestamp;
+
+use crate::control::TeleopGoal;
+
+/// Speeds of teleoperated motion (a drag moves the tool in the camera axes, not exactly under
+/// the pointer: the image scale depends on depth).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TeleopSpeeds {
+    /// Tool-tip speed at full input, metres per second.
+    pub translation_m_per_s: f64,
+    /// Jaw speed at full input, radians per second.
+    pub jaw_rad_per_s: f64,
+    /// Mouse drag: metres per point dragged.
+    pub drag_m_per_point: f64,
+}
+
+impl Default for TeleopSpeeds {
+    fn default() -> Self {
+        TeleopSpeeds {
+            translation_m_per_s: 0.02,
+            jaw_rad_per_s: 1.0,
+            drag_m_per_point: 0.0001,
+        }
+    }
+}
+
+/// One frame of operator input.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TeleopInput {
+    /// The clutch is held: input moves the tool.
+    pub clutch: bool,
+    /// Velocity command in the camera frame (x right, y down, z forward), each in [-1, 1].
+    pub velocity: [f64; 3],
+    /// A displacement to add at once, camera frame, metres (a mouse drag).
+    pub displacement_m: [f64; 3],
+    /// Jaw command: +1 opens, -1 closes.
+    pub jaw: f64,
+}
+
+/// The goal being built for one arm.
+#[derive(Debug, Clone, Default)]
+pub struct Teleop {
+    goal: Option<ArmTarget>,
+    last_at: Option<Timestamp>,
+}
+
+impl Teleop {
+    /// Folds in one frame of input for `arm` at `now`; returns the goal to send, if the
+    /// clutch is held and the arm's state is known.
+    pub fn update(
+        &mut self,
+        arm: ArmId,
+        input: &TeleopInput,
+        speeds: &TeleopSpeeds,
+        robot: Option<&RobotState>,
+        now: Timestamp,
+    ) -> Option<TeleopGoal> {
+        let Some(state) = robot.map(|r| r.arms.get(arm)) else {
+            self.release();
+            return None;
+        };
+        if !input.clutch {
+            self.release();
+            return None;
+        }
+        let dt_s = self
+            .last_at
+            .map_or(0.0, |t| now.seconds_since(t).clamp(0.0, 0.1));
+        self.last_at = Some(now);
+        // Engaging starts at the measured pose.
+        let goal = self.goal.get_or_insert(ArmTarget::new(
+            state.measured_camera_from_tool,
+            state.measured_jaw_rad,
+        ));
+        let clamp = |v: f64| {
+            if v.is_finite() {
+                v.clamp(-1.0, 1.0)
+            } else {
+                0.0
+            }
+        };
+        let velocity = Vector3::new(
+            clamp(input.velocity[0]),
+            clamp(input.velocity[1]),
+            clamp(input.velocity[2]),
+        );
+        let finite = |v: f64| if v.is_finite() { v } else { 0.0 };
+        let displacement = Vector3::new(
+            finite(input.displacement_m[0]),
+            finite(input.displacement_m[1]),
+            finite(input.displacement_m[2]),
+        );
+        goal.camera_from_tool.translation.vector +=
+            velocity * speeds.translation_m_per_s * dt_s + displacement;
+        goal.jaw_rad += clamp(input.jaw) * speeds.jaw_rad_per_s * dt_s;
+        let mut out = TeleopGoal {
+            psm1: None,
+            psm2: None,
+            sampled_at: now,
+        };
+        match arm {
+            ArmId::Psm1 => out.psm1 = Some(*goal),
+            ArmId::Psm2 => out.psm2 = Some(*goal),
+        }
+        Some(out)
+    }
+
+    /// Drops the goal (the clutch was released).
+    pub fn release(&mut self) {
+        self.goal = None;
+        self.last_at = None;
+    }
+
+    /// Whether the clutch is engaged.
+    pub fn engaged(&self) -> bool {
+        self.goal.is_some()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use srt_core::backend::ArmState;
+    use srt_core::frames::{Bimanual, Pose, translation_distance_m};
+
+    fn robot(at: Timestamp) -> RobotState {
+        RobotState {
+            arms: Bimanual::new(
+                ArmState::ready(Pose::translation(0.01, 0.0, 0.1), 0.3, at),
+                ArmState::ready(Pose::translation(-0.01, 0.0, 0.1), 0.3, at),
+            ),
+            received_at: at,
+            operator_present: None,
+        }
+    }
+
+    #[test]
+    fn engaging_starts_at_the_measured_pose_then_integrates_in_the_camera_frame() {
+        let mut t = Teleop::default();
+        let speeds = TeleopSpeeds::default();
+        let t0 = Timestamp::from_secs_f64(1.0);
+        let r = robot(t0);
+        let input = TeleopInput {
+            clutch: true,
+            velocity: [1.0, 0.0, -1.0],
+            jaw: 1.0,
+            ..TeleopInput::default()
+        };
+        let first = t
+            .update(ArmId::Psm2, &input, &speeds, Some(&r), t0)
+            .unwrap();
+        assert!(first.psm1.is_none());
+        let g = first.psm2.unwrap();
+        assert!(
+            translation_distance_m(&g.camera_from_tool, &Pose::translation(-0.01, 0.0, 0.1))
+                < 1e-12
+        );
+        let later = t
+            .update(
+                ArmId::Psm2,
+                &input,
+                &speeds,
+                Some(&r),
+                t0.add_secs_f64(0.05),
+            )
+            .unwrap()
+            .psm2
+            .unwrap();
+        let p = later.camera_from_tool.translation.vector;
+        assert!((p.x - (-0.01 + 0.001)).abs() < 1e-9, "{p}");
+        assert!((p.z - (0.1 - 0.001)).abs() < 1e-9, "{p}");
+        assert!((later.jaw_rad - 0.35).abs() < 1e-9);
+    }
+
+    #[test]
+    fn releasing_the_clutch_stops_the_goals_and_re_engaging_restarts_at_the_measured_pose() {
+        let mut t = Teleop::default();
+        let speeds = TeleopSpeeds::default();
+        let t0 = Timestamp::from_secs_f64(1.0);
+        let r = robot(t0);
+        let held = TeleopInput {
+            clutch: true,
+            velocity: [0.0, 1.0, 0.0],
+            ..TeleopInput::default()
+        };
+        t.update(ArmId::Psm1, &held, &speeds, Some(&r), t0);
+        t.update(ArmId::Psm1, &held, &speeds, Some(&r), t0.add_secs_f64(0.1));
+        let released = TeleopInput::default();
+        assert!(
+            t.update(
+                ArmId::Psm1,
+                &released,
+                &speeds,
+                Some(&r),
+                t0.add_secs_f64(0.2)
+            )
+            .is_none()
+        );
+        assert!(!t.engaged());
+        let again = t
+            .update(ArmId::Psm1, &held, &speeds, Some(&r), t0.add_secs_f64(5.0))
+            .unwrap()
+            .psm1
+            .unwrap();
+        assert!(
+            translation_distance_m(&again.camera_from_tool, &Pose::translation(0.01, 0.0, 0.1))
+                < 1e-12
+        );
+    }
+
+    #[test]
+    fn bad_input_and_a_long_gap_move_nothing_wild() {
+        let mut t = Teleop::default();
+        let speeds = TeleopSpeeds::default();
+        let t0 = Timestamp::from_secs_f64(1.0);
+        let r = robot(t0);
+        let input = TeleopInput {
+            clutch: true,
+            velocity: [f64::NAN, 50.0, 0.0],
+            displacement_m: [f64::INFINITY, 0.0, 0.0],
+            jaw: f64::NAN,
+        };
+        t.update(ArmId::Psm1, &input, &speeds, Some(&r), t0);
+        // A frozen GUI for 10 s counts as 0.1 s of input at most.
+        let g = t
+            .update(
+                ArmId::Psm1,
+                &input,
+                &speeds,
+                Some(&r),
+                t0.add_secs_f64(10.0),
+            )
+            .unwrap()
+            .psm1
+            .unwrap();
+        assert!(g.is_finite());
+        let p = g.camera_from_tool.translation.vector;
+        assert!((p.y - 0.002).abs() < 1e-9, "{p}");
+        assert!((p.x - 0.01).abs() < 1e-12, "{p}");
+        assert!(t.update(ArmId::Psm1, &input, &speeds, None, t0).is_none());
+    }
+}
