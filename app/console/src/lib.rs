@@ -14,6 +14,7 @@ pub mod bus;
 pub mod cameras;
 pub mod config;
 pub mod control;
+pub mod gamepad;
 pub mod gui;
 pub mod inference;
 pub mod pipeline;
