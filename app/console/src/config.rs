@@ -88,6 +88,8 @@ pub struct ControlSection {
     pub resume_ramp_s: f64,
     /// Preview queries while Armed or Holding, seconds between them (0: none).
     pub preview_period_s: f64,
+    /// Run the control loop at real-time (FIFO) priority where the OS allows it.
+    pub realtime: bool,
     /// Steps of each scripted chunk executed before the next takes over (receding horizon);
     /// 0: temporal ensembling over every chunk.
     pub scripted_execute_steps: usize,
@@ -99,6 +101,7 @@ impl Default for ControlSection {
             rate_hz: 100.0,
             resume_ramp_s: 0.3,
             preview_period_s: 0.25,
+            realtime: true,
             scripted_execute_steps: 0,
         }
     }

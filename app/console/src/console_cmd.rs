@@ -65,7 +65,8 @@ pub struct ConsoleArgs {
     /// Headless: how long the simulated deadman is held after arming, seconds.
     #[arg(long, default_value_t = 5.0)]
     hold_s: f64,
-    /// Window: close after this many frames (for smoke tests and screenshots).
+    /// Window: close after this many frames and print their frame times (JSON), for smoke
+    /// tests, screenshots and measuring the real window.
     #[arg(long)]
     frames: Option<u64>,
 }
@@ -163,7 +164,13 @@ pub fn run(args: &ConsoleArgs) -> Result<()> {
     eframe::run_native(
         "SRT Console",
         options,
-        Box::new(move |_cc| Ok(Box::new(FrameLimited { app, frames_left }))),
+        Box::new(move |_cc| {
+            Ok(Box::new(FrameLimited {
+                app,
+                frames_left,
+                starts: Vec::new(),
+            }))
+        }),
     )
     .map_err(|e| anyhow::anyhow!("the window failed: {e}"))?;
     Ok(())
@@ -173,17 +180,54 @@ pub fn run(args: &ConsoleArgs) -> Result<()> {
 struct FrameLimited {
     app: ConsoleApp,
     frames_left: Option<u64>,
+    /// When each frame started: the real frame time (ui, tessellation, rendering,
+    /// presentation) is the interval between them.
+    starts: Vec<Instant>,
 }
 
 impl eframe::App for FrameLimited {
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+        self.starts.push(Instant::now());
         self.app.ui(ui);
         if let Some(n) = self.frames_left.as_mut() {
             if *n == 0 {
+                self.report_frames();
+                self.frames_left = None;
                 ui.ctx().send_viewport_cmd(egui::ViewportCommand::Close);
             } else {
                 *n -= 1;
             }
+        }
+    }
+}
+
+impl FrameLimited {
+    /// Prints the frame times of a `--frames` run (the first 10 frames warm up).
+    fn report_frames(&self) {
+        use srt_console::bus::quantile;
+        let intervals_ms: Vec<f64> = self
+            .starts
+            .windows(2)
+            .skip(10)
+            .map(|w| (w[1] - w[0]).as_secs_f64() * 1e3)
+            .collect();
+        let ui_ms: Vec<f64> = self
+            .app
+            .frame_times
+            .recent_s
+            .iter()
+            .map(|s| s * 1e3)
+            .collect();
+        let report = serde_json::json!({
+            "frames": intervals_ms.len(),
+            "frame_p50_ms": quantile(intervals_ms.iter().copied(), 0.5),
+            "frame_p95_ms": quantile(intervals_ms.iter().copied(), 0.95),
+            "ui_p50_ms": quantile(ui_ms.iter().copied(), 0.5),
+            "ui_p95_ms": quantile(ui_ms.iter().copied(), 0.95),
+        });
+        #[allow(clippy::print_stdout)] // the run's report
+        {
+            println!("{report}");
         }
     }
 }

@@ -117,6 +117,9 @@ pub struct ControlConfig {
     pub event_capacity: usize,
     /// Robot states kept for finding the pose measured when frames were captured.
     pub history_len: usize,
+    /// Run the loop's thread at real-time (FIFO) priority, where the OS allows it, so the
+    /// GUI, inference and rendering cannot delay a tick.
+    pub realtime: bool,
 }
 
 impl Default for ControlConfig {
@@ -131,6 +134,7 @@ impl Default for ControlConfig {
             message_capacity: 1024,
             event_capacity: 4096,
             history_len: 200,
+            realtime: true,
         }
     }
 }
@@ -202,7 +206,7 @@ impl StateHistory {
 }
 
 /// Timing of the loop itself, for the GUI and the benchmarks.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct TickStats {
     /// Scheduled ticks run.
     pub ticks: u64,
@@ -214,6 +218,21 @@ pub struct TickStats {
     pub recent_lateness_s: VecDeque<f64>,
     /// The last tick's own duration, seconds.
     pub last_duration_s: f64,
+    /// Whether the thread runs at real-time priority, or why not.
+    pub realtime: Result<(), String>,
+}
+
+impl Default for TickStats {
+    fn default() -> Self {
+        TickStats {
+            ticks: 0,
+            early_ticks: 0,
+            overruns: 0,
+            recent_lateness_s: VecDeque::new(),
+            last_duration_s: 0.0,
+            realtime: Err("not requested".to_owned()),
+        }
+    }
 }
 
 impl TickStats {
@@ -846,6 +865,21 @@ impl Drop for ControlThread {
     }
 }
 
+/// Puts the calling thread on the FIFO real-time policy (priority 60 of 1–99: above every
+/// normal thread, below the kernel's own), or says why the OS refused.
+fn raise_to_realtime() -> Result<(), String> {
+    use thread_priority::{
+        RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
+    };
+    let value = ThreadPriorityValue::try_from(60_u8).map_err(|e| e.to_string())?;
+    thread_priority::set_thread_priority_and_policy(
+        thread_priority::thread_native_id(),
+        ThreadPriority::Crossplatform(value),
+        ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+    )
+    .map_err(|e| format!("real-time priority refused ({e:?}); running at normal priority"))
+}
+
 /// Runs `control` on the thread `srt-control`, ticking every period of `clock`. Between
 /// ticks it waits on its message channel, so a deadman release (or a stop) is acted on at
 /// once instead of at the next tick.
@@ -855,6 +889,9 @@ pub fn spawn(mut control: ControlLoop, clock: Arc<dyn Clock>) -> std::io::Result
     let thread = std::thread::Builder::new()
         .name("srt-control".to_owned())
         .spawn(move || {
+            if control.config.realtime {
+                control.stats.realtime = raise_to_realtime();
+            }
             let period_s = control.config.period_s;
             let mut next = clock.now();
             while !thread_stop.load(Ordering::Relaxed) {
@@ -1199,6 +1236,26 @@ mod tests {
             rig.tick(Some(false));
         }
         assert_eq!(rig.servos(), servos, "a stale teleop goal moved the arm");
+    }
+
+    #[test]
+    fn the_thread_reports_whether_it_got_real_time_priority() {
+        let fake = Fake::default();
+        let (tx, _rx) = mpsc::sync_channel(1000);
+        let (control, handles) =
+            ControlLoop::new(Box::new(fake), ControlConfig::default(), tx).unwrap();
+        let clock: Arc<dyn Clock> = Arc::new(srt_core::time::MonotonicClock::new());
+        let mut thread = spawn(control, clock).unwrap();
+        let start = std::time::Instant::now();
+        while handles.snapshot().stats.ticks < 5 {
+            assert!(start.elapsed().as_secs() < 10, "the loop does not tick");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        thread.stop();
+        match &handles.snapshot().stats.realtime {
+            Ok(()) => {}
+            Err(e) => assert!(e.contains("real-time priority refused"), "{e}"),
+        }
     }
 
     #[test]

@@ -22,6 +22,7 @@ use srt_widgets::{
 };
 
 use crate::control::{ControlMessage, ControlSnapshot};
+use crate::gamepad::{GamepadConfig, GamepadThread};
 use crate::inference::{DisplayChunk, InferenceStatus, PolicySource};
 use crate::pipeline::{Pipeline, PipelineSettings, find_bundles};
 use crate::session_log::SessionLog;
@@ -79,6 +80,10 @@ pub struct ConsoleApp {
     pub frame_times: FrameTimes,
     /// Whether the theme has been applied to the context.
     themed: bool,
+    /// The gamepad (deadman source and teleoperation input), or why there is none.
+    gamepad: Result<GamepadThread, String>,
+    /// Where the gamepad's deadman samples go: the current pipeline's control loop.
+    gamepad_sink: Arc<std::sync::Mutex<Option<crate::control::ControlHandles>>>,
     /// Frames older than this show as stale (the gate's freshness limit), seconds.
     stale_after_s: f64,
 }
@@ -115,6 +120,14 @@ impl ConsoleApp {
         };
         log.note(format!("console started on task {}", task.id()));
         let settings_stale_after_s = settings.config.safety_config().max_frame_age_s;
+        let gamepad_sink = Arc::new(std::sync::Mutex::new(
+            pipeline.as_ref().map(|p| p.control.clone()),
+        ));
+        let gamepad = start_gamepad(&settings, &gamepad_sink);
+        match &gamepad {
+            Ok(_) => log.note("gamepad input started"),
+            Err(e) => log.note(format!("no gamepad input: {e}")),
+        }
         ConsoleApp {
             representation: settings.config.console.representation,
             settings,
@@ -138,6 +151,8 @@ impl ConsoleApp {
             frame_times: FrameTimes::default(),
             themed: false,
             stale_after_s: settings_stale_after_s,
+            gamepad,
+            gamepad_sink,
         }
     }
 
@@ -196,6 +211,11 @@ impl ConsoleApp {
         }
     }
 
+    /// The console's clock (the control loop's).
+    pub fn clock(&self) -> &Arc<dyn srt_core::time::Clock> {
+        &self.settings.clock
+    }
+
     fn now(&self) -> Timestamp {
         self.settings.clock.now()
     }
@@ -251,6 +271,7 @@ impl ConsoleApp {
         let Some(rx) = &self.switching else { return };
         match rx.try_recv() {
             Ok(Ok(pipeline)) => {
+                *crate::bus::lock(&self.gamepad_sink) = Some(pipeline.control.clone());
                 if let Some(old) = self.pipeline.replace(pipeline) {
                     // Joining the old threads may take a query's time: not on the GUI thread.
                     let _ = std::thread::Builder::new()
@@ -410,19 +431,29 @@ impl ConsoleApp {
                 self.teleop_arm = ArmId::Psm2;
             }
         }
+        let pad = self
+            .gamepad
+            .as_ref()
+            .map(GamepadThread::state)
+            .unwrap_or_default();
+        let pad_on = pad.connected.is_some() && pad.clutch;
+        let stick = |v: f32| if pad_on { f64::from(v) } else { 0.0 };
         let input = TeleopInput {
-            clutch: state == GateState::Idle && (key(Key::C) || drag != egui::Vec2::ZERO),
+            clutch: state == GateState::Idle && (key(Key::C) || drag != egui::Vec2::ZERO || pad_on),
+            // Sticks: the left moves in the image (its y is up, the camera's y is down), the
+            // right's vertical moves in and out.
             velocity: [
-                axis(Key::D, Key::A),
-                axis(Key::S, Key::W),
-                axis(Key::R, Key::F),
+                axis(Key::D, Key::A) + stick(pad.left_stick[0]),
+                axis(Key::S, Key::W) - stick(pad.left_stick[1]),
+                axis(Key::R, Key::F) + stick(pad.right_stick[1]),
             ],
             displacement_m: [
                 f64::from(drag.x) * self.teleop_speeds.drag_m_per_point,
                 f64::from(drag.y) * self.teleop_speeds.drag_m_per_point,
                 0.0,
             ],
-            jaw: axis(Key::E, Key::Q),
+            jaw: axis(Key::E, Key::Q) + f64::from(u8::from(pad_on && pad.jaw_open))
+                - f64::from(u8::from(pad_on && pad.jaw_close)),
         };
         let robot = snapshot.and_then(|s| s.robot.as_ref());
         if let Some(goal) =
@@ -660,6 +691,14 @@ impl ConsoleApp {
                 s.hold_commands,
                 s.chunks.len()
             ));
+            match &s.stats.realtime {
+                Ok(()) => {
+                    ui.small("real-time priority: on");
+                }
+                Err(e) => {
+                    ui.colored_label(theme::WARNING, e);
+                }
+            }
             if let Some(e) = &s.backend_error {
                 ui.colored_label(theme::ERROR, e);
             }
@@ -800,6 +839,27 @@ impl ConsoleApp {
                 }
             });
     }
+}
+
+/// Starts the gamepad thread; its deadman samples go to whichever pipeline is current.
+fn start_gamepad(
+    settings: &PipelineSettings,
+    sink: &Arc<std::sync::Mutex<Option<crate::control::ControlHandles>>>,
+) -> Result<GamepadThread, String> {
+    let config = GamepadConfig::with_button_name(&settings.config.deadman.gamepad_button)
+        .map_err(|e| e.to_string())?;
+    let sink = Arc::clone(sink);
+    GamepadThread::spawn(
+        move |sample| {
+            if let Some(handles) = crate::bus::lock(&sink).as_ref() {
+                // A full queue drops one heartbeat; the next follows within a poll period.
+                let _ = handles.send(ControlMessage::Deadman(sample));
+            }
+        },
+        Arc::clone(&settings.clock),
+        config,
+    )
+    .map_err(|e| e.to_string())
 }
 
 fn capitalised(text: &str) -> String {

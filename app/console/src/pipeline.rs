@@ -167,6 +167,7 @@ impl Pipeline {
             execution: ExecutionMode::default(),
             resume_ramp_s: config.control.resume_ramp_s,
             preview_period_s: config.control.preview_period_s,
+            realtime: config.control.realtime,
             ..ControlConfig::default()
         };
         let (control_loop, control) =
