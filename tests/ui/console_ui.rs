@@ -327,7 +327,7 @@ fn bundles_rejections_teleoperation_and_task_switch() {
     config.cameras.scale = 0.25;
     config.policies.dirs = vec![root.join("policies/bundles")];
     let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
-    let app = ConsoleApp::launch(config, clock, None, std::slice::from_ref(&broken)).unwrap();
+    let app = ConsoleApp::launch(config, clock, None, &[]).unwrap();
     let mut harness = Harness::builder()
         .with_size(egui::vec2(1600.0, 1000.0))
         .build_ui_state(|ui, app: &mut ConsoleApp| app.ui(ui), app);
@@ -427,7 +427,24 @@ fn bundles_rejections_teleoperation_and_task_switch() {
         shows_state(h, GateState::Idle)
     });
 
-    // The malformed bundle: refused with the field named; ARM does nothing.
+    // The malformed bundle, opened from its directory: refused with the field named; ARM
+    // does nothing.
+    assert!(harness.query_by_label("Bundle: broken_act").is_none());
+    harness.get_by_label("Bundle directory").focus();
+    harness.step();
+    harness
+        .get_by_label("Bundle directory")
+        .type_text(broken.to_str().unwrap());
+    harness.step();
+    harness.get_by_label("Open bundles").click();
+    harness.step();
+    harness.step();
+    assert!(
+        harness
+            .query_all_by_label_contains("1 bundle(s) added")
+            .next()
+            .is_some()
+    );
     pick(&mut harness, "Policy", "Bundle: broken_act");
     step_until(&mut harness, "the broken bundle's verdict", 30.0, |h| {
         h.state()

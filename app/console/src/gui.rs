@@ -63,6 +63,9 @@ pub struct ConsoleApp {
     task: Task,
     representation: ActionRepresentation,
     policies: Vec<PolicyEntry>,
+    /// The directory typed into "Open bundles", and what adding it found.
+    open_dir: String,
+    open_result: Option<Result<usize, String>>,
     policy_index: usize,
     /// What was last asked of inference, to reload only on a change.
     requested: Option<PolicySource>,
@@ -105,15 +108,7 @@ impl ConsoleApp {
             label: "Scripted expert (simulator)".to_owned(),
             source: PolicyEntrySource::Scripted,
         }];
-        for dir in find_bundles(&dirs) {
-            let name = dir
-                .file_name()
-                .map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into());
-            policies.push(PolicyEntry {
-                label: format!("Bundle: {name}"),
-                source: PolicyEntrySource::Bundle(dir),
-            });
-        }
+        policies.extend(find_bundles(&dirs).into_iter().map(bundle_entry));
         let (pipeline, startup_error) = match pipeline {
             Ok(p) => (Some(p), None),
             Err(e) => (None, Some(e)),
@@ -138,6 +133,8 @@ impl ConsoleApp {
             task,
             policies,
             policy_index: 0,
+            open_dir: String::new(),
+            open_result: None,
             requested: None,
             textures: Default::default(),
             layers: FeedLayers::default(),
@@ -201,6 +198,33 @@ impl ConsoleApp {
             }
             None => false,
         }
+    }
+
+    /// Adds the bundles found in `dir` (itself a bundle, or a directory of them) to the policy
+    /// list; returns how many were new.
+    fn add_bundles(&mut self, dir: &std::path::Path) -> Result<usize, String> {
+        let found = find_bundles(&[dir.to_path_buf()]);
+        if found.is_empty() {
+            return Err(format!(
+                "no bundle (a directory with {}) in {}",
+                srt_policy::manifest::MANIFEST_FILE,
+                dir.display()
+            ));
+        }
+        let mut added = 0;
+        for bundle in found {
+            let known = self
+                .policies
+                .iter()
+                .any(|p| p.source == PolicyEntrySource::Bundle(bundle.clone()));
+            if !known {
+                self.policies.push(bundle_entry(bundle));
+                added += 1;
+            }
+        }
+        self.log
+            .note(format!("opened {}: {added} new bundle(s)", dir.display()));
+        Ok(added)
     }
 
     fn send(&mut self, message: ControlMessage) {
@@ -563,6 +587,30 @@ impl ConsoleApp {
             .locked(engaged.then_some("disarm to change the policy"))
             .ui(ui);
         self.policy_index = index;
+        if !engaged {
+            ui.horizontal(|ui| {
+                ui.add(
+                    egui::TextEdit::singleline(&mut self.open_dir)
+                        .hint_text("a directory of bundles")
+                        .desired_width(170.0),
+                )
+                .widget_info(|| {
+                    egui::WidgetInfo::labeled(egui::Role::TextInput, true, "Bundle directory")
+                });
+                if ui.button("Open bundles").clicked() {
+                    self.open_result = Some(self.add_bundles(&PathBuf::from(self.open_dir.trim())));
+                }
+            });
+            match &self.open_result {
+                Some(Ok(n)) => {
+                    ui.small(format!("{n} bundle(s) added to the list"));
+                }
+                Some(Err(e)) => {
+                    ui.colored_label(theme::ERROR, e);
+                }
+                None => {}
+            }
+        }
 
         let rep_labels: Vec<String> = ActionRepresentation::ALL
             .iter()
@@ -838,6 +886,17 @@ impl ConsoleApp {
                     }
                 }
             });
+    }
+}
+
+/// A picker entry for a bundle directory, named after it.
+fn bundle_entry(dir: PathBuf) -> PolicyEntry {
+    let name = dir
+        .file_name()
+        .map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into());
+    PolicyEntry {
+        label: format!("Bundle: {name}"),
+        source: PolicyEntrySource::Bundle(dir),
     }
 }
 
