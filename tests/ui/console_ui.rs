@@ -46,6 +46,9 @@ fn step_until(
     while start.elapsed().as_secs_f64() < timeout_s {
         harness.step();
         if done(harness) {
+            // One more frame, drawn with what made the condition true (a status read from
+            // the threads may have changed after the last frame was drawn).
+            harness.step();
             return;
         }
         std::thread::sleep(Duration::from_millis(15));
@@ -342,6 +345,14 @@ fn bundles_rejections_teleoperation_and_task_switch() {
                 .len()
                 == 4
     });
+
+    // The gamepad thread runs (no pad on this machine) and the screen says so.
+    assert!(
+        harness
+            .query_all_by_label_contains("gamepad: no gamepad connected")
+            .next()
+            .is_some()
+    );
 
     // Teleoperation: hold the clutch (C) and D: PSM1 moves right in the camera frame.
     let before = snapshot(&harness).robot.clone().unwrap().measured_poses();

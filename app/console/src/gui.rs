@@ -709,6 +709,17 @@ impl ConsoleApp {
             self.teleop_arm = *arm;
         }
         ui.small("Hold C (clutch): W/A/S/D in the image, R/F in/out, E/Q open/close the jaw, 1/2 pick the arm. Or drag on a feed with the right button.");
+        ui.small(
+            "Gamepad: hold L1 (clutch), left stick in the image, right stick in/out, A/B open/close the jaw.",
+        );
+        match &self.gamepad {
+            Ok(pad) => {
+                ui.small(format!("gamepad: {}", pad.state().summary()));
+            }
+            Err(e) => {
+                ui.colored_label(theme::WARNING, format!("gamepad: {e}"));
+            }
+        }
         if self.teleop.engaged() {
             ui.colored_label(
                 theme::OK,
