@@ -545,7 +545,8 @@ fn bench_window() -> Result<WindowResult, String> {
     let runtime = std::env::temp_dir().join(format!("srt-xdg-{}", std::process::id()));
     let _ = std::fs::create_dir_all(&runtime);
     let out = Command::new(env!("CARGO_BIN_EXE_srt-console"))
-        .args(["--frames", "150", "--camera-scale", "1.0", "--log-dir="])
+        .args(["--frames", "150", "--camera-scale", "1.0", "--log-dir"])
+        .arg(runtime.join("sessions"))
         .env("DISPLAY", &display)
         .env("XDG_RUNTIME_DIR", &runtime)
         .output();
