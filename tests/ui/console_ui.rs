@@ -144,6 +144,13 @@ fn operator_flow_arm_run_hold_resume_fault_acknowledge() {
             .any(|a| translation_distance_m(start.get(*a), now.get(*a)) > 0.002)
     });
     assert!(snapshot(&harness).servo_commands > 10);
+    assert!(
+        harness
+            .query_all_by_label_contains("task not done")
+            .next()
+            .is_some(),
+        "the task detector's verdict is on screen"
+    );
 
     // Release: Holding, and no motion command after the hold.
     harness.key_up(Key::Space);

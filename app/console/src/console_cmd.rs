@@ -249,6 +249,9 @@ struct HeadlessReport {
     queries: u64,
     control_ticks: u64,
     control_p99_lateness_ms: f64,
+    /// The scripted expert's newest rollout, through the task's detector.
+    task_detail: Option<String>,
+    task_done: Option<bool>,
     session_log: Option<String>,
 }
 
@@ -386,6 +389,8 @@ fn headless(
         queries: status.latency.queries,
         control_ticks: s.stats.ticks,
         control_p99_lateness_ms: p99 * 1e3,
+        task_detail: status.task_report.as_ref().map(|r| r.detail.clone()),
+        task_done: status.task_report.as_ref().map(|r| r.success),
         session_log: log.path().map(|p| p.display().to_string()),
     };
     drop(pipeline);

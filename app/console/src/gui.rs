@@ -683,6 +683,14 @@ impl ConsoleApp {
             if let Some(phase) = &status.phase {
                 ui.label(format!("expert phase: {phase}"));
             }
+            if let Some(report) = &status.task_report {
+                let (colour, verdict) = if report.success {
+                    (theme::OK, "task done")
+                } else {
+                    (theme::TEXT_DIM, "task not done")
+                };
+                ui.colored_label(colour, format!("{verdict}: {}", report.detail));
+            }
         } else if let Some(reason) = &status.rejected {
             ui.colored_label(
                 theme::ERROR,

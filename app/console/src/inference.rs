@@ -116,6 +116,9 @@ pub struct InferenceStatus {
     pub ghosts: VecDeque<DisplayChunk>,
     /// The scripted expert's phase, where there is one.
     pub phase: Option<String>,
+    /// The task's success detector at the end of the scripted expert's newest rollout (what
+    /// executing that chunk is predicted to achieve), where there is one.
+    pub task_report: Option<srt_sim::tasks::SuccessReport>,
 }
 
 /// What the thread is told.
@@ -172,7 +175,7 @@ struct BundleRunner {
 
 /// A query's outcome.
 enum Outcome {
-    Chunk(TimedChunk, Option<String>),
+    Chunk(TimedChunk, Option<(String, srt_sim::tasks::SuccessReport)>),
     /// Not the policy's fault (frames or snapshot missing): try again later.
     Waiting(String),
     /// The policy failed: the gate faults with this.
@@ -313,7 +316,10 @@ fn run(
                     s.ghosts.truncate(6);
                 }
                 s.waiting_for = None;
-                s.phase = phase;
+                if let Some((phase, report)) = phase {
+                    s.phase = Some(phase);
+                    s.task_report = Some(report);
+                }
             }
             Outcome::Waiting(why) => {
                 lock(status).waiting_for = Some(why);
@@ -483,7 +489,7 @@ fn query(
                         step_s: policy.step_s(),
                         sequence,
                     },
-                    Some(chunk.phase.to_owned()),
+                    Some((chunk.phase.to_owned(), chunk.success)),
                 ),
                 Err(e) => Outcome::Failed(e.to_string()),
             }

@@ -86,3 +86,49 @@ fn a_bad_flag_or_config_is_a_clear_error_not_a_panic() {
         "{err}"
     );
 }
+
+/// The paper's result, in the console itself: on a robot whose absolute kinematics are off
+/// (the `uncalibrated` preset), the scripted policy lifts the tissue in the tool-centric
+/// representation and misses it in the camera-centric one, on the same scene.
+#[test]
+fn camera_centric_fails_and_tool_centric_succeeds_on_the_same_scene() {
+    let dir = std::env::temp_dir().join(format!("srt-reps-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let sim = std::fs::read_to_string(root.join("assets/config/simulator.toml"))
+        .unwrap()
+        .replace("preset = \"realistic\"", "preset = \"uncalibrated\"");
+    assert!(sim.contains("\"uncalibrated\""));
+    std::fs::write(dir.join("simulator.toml"), sim).unwrap();
+    std::fs::write(
+        dir.join("console.toml"),
+        format!(
+            "[console]\nsimulator_config = {:?}\n[cameras]\nscale = 0.25\n",
+            dir.join("simulator.toml")
+        ),
+    )
+    .unwrap();
+    let run = |representation: &str| -> serde_json::Value {
+        let out = Command::new(env!("CARGO_BIN_EXE_srt-console"))
+            .args(["--headless", "--task", "tissue_lift", "--duration-s", "40"])
+            .args(["--hold-s", "39", "--representation", representation])
+            .arg("--config")
+            .arg(dir.join("console.toml"))
+            .arg("--log-dir")
+            .arg(dir.join(representation))
+            .env("NODEVICE_SELECT", "1")
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        serde_json::from_str(&stdout).unwrap_or_else(|e| {
+            panic!(
+                "{representation}: no report ({e}): {stdout}\n{}",
+                String::from_utf8_lossy(&out.stderr)
+            )
+        })
+    };
+    let relative = run("tool_centric");
+    assert_eq!(relative["task_done"], true, "tool-centric: {relative}");
+    let absolute = run("camera_centric");
+    assert_eq!(absolute["task_done"], false, "camera-centric: {absolute}");
+}
