@@ -37,7 +37,8 @@ pub struct ConsoleArgs {
     /// Policy to select: `scripted`, or a bundle directory.
     #[arg(long)]
     policy: Option<String>,
-    /// More directories to list bundles from (repeatable).
+    /// More directories to list bundles from (repeatable); headless, `--policy NAME` picks
+    /// a bundle directory called NAME among them.
     #[arg(long = "policy-dir")]
     policy_dirs: Vec<PathBuf>,
     /// Deadman sources, comma-separated: keyboard, `on_screen`, gamepad, `foot_pedal`,
@@ -285,7 +286,10 @@ fn headless(
         },
         Some(dir) => {
             let dir = resolve(Path::new(dir));
-            let known = find_bundles(&settings.config.policies.dirs);
+            // The configured places and every `--policy-dir`, as the window lists them.
+            let mut dirs = settings.config.policies.dirs.clone();
+            dirs.extend(args.policy_dirs.iter().cloned());
+            let known = find_bundles(&dirs);
             PolicySource::Bundle {
                 dir: known
                     .into_iter()

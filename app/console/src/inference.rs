@@ -169,6 +169,8 @@ struct BundleRunner {
     cameras: Vec<CameraId>,
     images: Vec<f32>,
     noise: Vec<f32>,
+    /// The normalised chunk of the latest query (reused).
+    normalized: Vec<f32>,
     rng: rand_chacha::ChaCha8Rng,
     targets: Vec<BimanualTarget>,
 }
@@ -439,11 +441,16 @@ fn load(
             let noise = vec![0.0; m.action.chunk_size * srt_core::representation::ACTION_DIM];
             Ok((
                 Runner::Bundle(Box::new(BundleRunner {
-                    preprocessor: Preprocessor::new(&m.cameras),
+                    // The policy's threads are idle while a query is prepared.
+                    preprocessor: Preprocessor::with_threads(
+                        &m.cameras,
+                        context.runtime.intra_threads,
+                    ),
                     bundle,
                     cameras,
                     images,
                     noise,
+                    normalized: Vec::new(),
                     rng: rand_chacha::ChaCha8Rng::seed_from_u64(context.seed),
                     targets: Vec::new(),
                 })),
@@ -516,12 +523,14 @@ fn query(
             for n in &mut b.noise {
                 *n = StandardNormal.sample(&mut b.rng);
             }
-            let normalized = match b.bundle.infer_normalized(&b.images, &b.noise) {
-                Ok(n) => n,
-                Err(e) => return Outcome::Failed(e.to_string()),
-            };
+            if let Err(e) = b
+                .bundle
+                .infer_normalized_into(&b.images, &b.noise, &mut b.normalized)
+            {
+                return Outcome::Failed(e.to_string());
+            }
             let poses = anchor.measured_poses();
-            if let Err(e) = b.bundle.decode(&normalized, &poses, &mut b.targets) {
+            if let Err(e) = b.bundle.decode(&b.normalized, &poses, &mut b.targets) {
                 return Outcome::Failed(e.to_string());
             }
             Outcome::Chunk(

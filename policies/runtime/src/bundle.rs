@@ -27,6 +27,8 @@ struct DiffusionGraphs {
     encoder: Graph,
     noise_predictor: Graph,
     ddim: Ddim,
+    /// The encoder's output of the current query, kept to reuse its allocation.
+    global_cond: Vec<f32>,
 }
 
 /// A bundle ready to run: everything in it was checked at load time.
@@ -113,6 +115,7 @@ impl PolicyBundle {
                         encoder: Graph::load(dir, encoder, options)?,
                         noise_predictor: Graph::load(dir, noise, options)?,
                         ddim: Ddim::new(&scheduler),
+                        global_cond: Vec::new(),
                     })),
                     scheduler.inference_steps,
                 )
@@ -172,11 +175,12 @@ impl PolicyBundle {
         self.check_images(images)?;
         match &mut self.graphs {
             Graphs::Act(_) => Ok(None),
-            Graphs::Diffusion(d) => Ok(Some(d.encoder.run_f32(
-                &[("images", images)],
-                &[],
-                "global_cond",
-            )?)),
+            Graphs::Diffusion(d) => {
+                let mut cond = Vec::new();
+                d.encoder
+                    .run_f32_into(&[("images", images)], &[], "global_cond", &mut cond)?;
+                Ok(Some(cond))
+            }
         }
     }
 
@@ -189,11 +193,16 @@ impl PolicyBundle {
     ) -> Result<Option<Vec<f32>>, InferenceError> {
         match &mut self.graphs {
             Graphs::Act(_) => Ok(None),
-            Graphs::Diffusion(d) => Ok(Some(d.noise_predictor.run_f32(
-                &[("sample", sample), ("global_cond", global_cond)],
-                &[("timestep", &[t])],
-                "noise",
-            )?)),
+            Graphs::Diffusion(d) => {
+                let mut noise = Vec::new();
+                d.noise_predictor.run_f32_into(
+                    &[("sample", sample), ("global_cond", global_cond)],
+                    &[("timestep", &[t])],
+                    "noise",
+                    &mut noise,
+                )?;
+                Ok(Some(noise))
+            }
         }
     }
 
@@ -222,16 +231,30 @@ impl PolicyBundle {
         images: &[f32],
         noise: &[f32],
     ) -> Result<Vec<f32>, InferenceError> {
+        let mut out = Vec::new();
+        self.infer_normalized_into(images, noise, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`PolicyBundle::infer_normalized`] into `out` (cleared first), reusing its
+    /// allocation: the console's inference thread keeps one chunk buffer for every query.
+    pub fn infer_normalized_into(
+        &mut self,
+        images: &[f32],
+        noise: &[f32],
+        out: &mut Vec<f32>,
+    ) -> Result<(), InferenceError> {
         self.check_images(images)?;
         let steps = self.ddim_steps;
         let chunk_len = self.manifest.action.chunk_size * ACTION_DIM;
-        let out = match &mut self.graphs {
-            Graphs::Act(graph) => graph.run_f32(&[("images", images)], &[], "actions")?,
+        match &mut self.graphs {
+            Graphs::Act(graph) => graph.run_f32_into(&[("images", images)], &[], "actions", out)?,
             Graphs::Diffusion(d) => {
                 let DiffusionGraphs {
                     encoder,
                     noise_predictor,
                     ddim,
+                    global_cond,
                 } = d.as_mut();
                 if noise.len() != chunk_len {
                     return Err(InferenceError::Input {
@@ -240,19 +263,19 @@ impl PolicyBundle {
                         found: noise.len(),
                     });
                 }
-                let cond = encoder.run_f32(&[("images", images)], &[], "global_cond")?;
-                let mut sample = noise.to_vec();
-                ddim.denoise(&mut sample, steps, |x, t, out| {
-                    *out = noise_predictor.run_f32(
-                        &[("sample", x), ("global_cond", &cond)],
+                encoder.run_f32_into(&[("images", images)], &[], "global_cond", global_cond)?;
+                out.clear();
+                out.extend_from_slice(noise);
+                ddim.denoise(out, steps, |x, t, prediction| {
+                    noise_predictor.run_f32_into(
+                        &[("sample", x), ("global_cond", global_cond)],
                         &[("timestep", &[t])],
                         "noise",
-                    )?;
-                    Ok::<(), BundleError>(())
+                        prediction,
+                    )
                 })?;
-                sample
             }
-        };
+        }
         if let Some((i, v)) = out.iter().enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(InferenceError::NonFinite {
                 step: i / ACTION_DIM,
@@ -260,7 +283,7 @@ impl PolicyBundle {
                 value: *v,
             });
         }
-        Ok(out)
+        Ok(())
     }
 
     /// A normalised chunk de-normalised with the bundle's statistics and decoded against

@@ -134,22 +134,60 @@ impl Plan {
 }
 
 /// Turns frames into a bundle's input tensor; keeps its filter taps between queries.
+///
+/// With more than one thread ([`Preprocessor::with_threads`]) the cameras are shared out
+/// among scoped worker threads (named `srt-preprocess-N`), largest frames first, each
+/// writing its own cameras' blocks of the tensor: the inference thread is otherwise the only
+/// one working while it prepares a query, and ONNX Runtime's threads are idle then.
 #[derive(Debug, Clone)]
 pub struct Preprocessor {
     inputs: Vec<CameraInput>,
     plans: Vec<Option<Plan>>,
-    /// One resized row pass, per channel: `out_w × native_h` (reused).
-    scratch: Vec<f32>,
+    /// One resized row pass per worker, per channel: `out_w × native_h` (reused).
+    scratch: Vec<Vec<f32>>,
+}
+
+/// One camera's share of a [`Preprocessor::fill`].
+struct Job<'a> {
+    plan: &'a Plan,
+    input: &'a CameraInput,
+    frame: &'a CameraFrame,
+    out: &'a mut [f32],
+}
+
+impl Job<'_> {
+    fn run(self, scratch: &mut Vec<f32>) {
+        resample(
+            self.plan,
+            self.input,
+            &self.frame.pixels,
+            self.frame.format,
+            self.frame.width_px as usize,
+            scratch,
+            self.out,
+        );
+    }
 }
 
 impl Preprocessor {
-    /// For the cameras of a manifest, in its order.
+    /// For the cameras of a manifest, in its order, on the calling thread only.
     pub fn new(inputs: &[CameraInput]) -> Preprocessor {
+        Preprocessor::with_threads(inputs, 1)
+    }
+
+    /// For the cameras of a manifest, sharing them out among `threads` threads (the
+    /// calling one included; at least 1, at most one per camera).
+    pub fn with_threads(inputs: &[CameraInput], threads: usize) -> Preprocessor {
         Preprocessor {
             inputs: inputs.to_vec(),
             plans: vec![None; inputs.len()],
-            scratch: Vec::new(),
+            scratch: vec![Vec::new(); threads.clamp(1, inputs.len().max(1))],
         }
+    }
+
+    /// Threads a fill uses.
+    pub fn threads(&self) -> usize {
+        self.scratch.len()
     }
 
     /// Numbers in the whole tensor.
@@ -178,7 +216,8 @@ impl Preprocessor {
                 found: out.len(),
             });
         }
-        let mut offset = 0;
+        // Check every frame and plan its taps before any work is shared out.
+        let mut checked = Vec::with_capacity(self.inputs.len());
         for (index, input) in self.inputs.iter().enumerate() {
             let Some(frame) = frames.get(index).copied().flatten() else {
                 return Err(PreprocessError::Missing {
@@ -197,22 +236,69 @@ impl Preprocessor {
                 });
             }
             let native = (frame.width_px, frame.height_px);
-            let plan = match &mut self.plans[index] {
-                Some(p) if p.native == native => p,
-                slot => slot.insert(Plan::new(input, native.0, native.1)),
-            };
-            let size = 3 * input.width as usize * input.height as usize;
-            resample(
-                plan,
-                input,
-                &frame.pixels,
-                frame.format,
-                w,
-                &mut self.scratch,
-                &mut out[offset..offset + size],
-            );
-            offset += size;
+            if self.plans[index]
+                .as_ref()
+                .is_none_or(|p| p.native != native)
+            {
+                self.plans[index] = Some(Plan::new(input, native.0, native.1));
+            }
+            checked.push(frame);
         }
+        let Preprocessor {
+            inputs,
+            plans,
+            scratch,
+        } = self;
+        let mut jobs = Vec::with_capacity(inputs.len());
+        let mut rest = out;
+        for ((input, plan), frame) in inputs.iter().zip(plans.iter()).zip(checked) {
+            let size = 3 * input.width as usize * input.height as usize;
+            let (block, tail) = rest.split_at_mut(size);
+            rest = tail;
+            if let Some(plan) = plan {
+                jobs.push(Job {
+                    plan,
+                    input,
+                    frame,
+                    out: block,
+                });
+            }
+        }
+        if scratch.len() <= 1 {
+            if let Some(first) = scratch.first_mut() {
+                for job in jobs {
+                    job.run(first);
+                }
+            }
+            return Ok(());
+        }
+        // Largest frames first; each worker takes the next camera left, so a worker that
+        // cannot start leaves its share to the others (the calling thread always works).
+        jobs.sort_by_key(|j| j.frame.pixels.len());
+        let queue = std::sync::Mutex::new(jobs);
+        let next = || {
+            queue
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .pop()
+        };
+        let (own, others) = scratch.split_at_mut(1);
+        std::thread::scope(|s| {
+            for (i, scratch) in others.iter_mut().enumerate() {
+                let work = || {
+                    while let Some(job) = next() {
+                        job.run(scratch);
+                    }
+                };
+                // Not started: the calling thread does its share.
+                let _started = std::thread::Builder::new()
+                    .name(format!("srt-preprocess-{}", i + 1))
+                    .spawn_scoped(s, work);
+            }
+            while let Some(job) = next() {
+                job.run(&mut own[0]);
+            }
+        });
         Ok(())
     }
 }

@@ -180,14 +180,16 @@ impl Graph {
         })
     }
 
-    /// Runs the graph on float32 inputs (`name`, data; shapes from the manifest) and returns
-    /// the float32 output `output`, checked for its manifest shape.
-    pub fn run_f32(
+    /// Runs the graph on float32 inputs (`name`, data; shapes from the manifest) and writes
+    /// the float32 output `output`, checked for its manifest shape, into `out` (cleared
+    /// first; its allocation is reused, so a DDIM loop allocates nothing per step).
+    pub fn run_f32_into(
         &mut self,
         inputs: &[(&str, &[f32])],
         int_inputs: &[(&str, &[i64])],
         output: &str,
-    ) -> Result<Vec<f32>, BundleError> {
+        out: &mut Vec<f32>,
+    ) -> Result<(), BundleError> {
         let path = self.path.clone();
         let err = |message: String| BundleError::Graph {
             path: path.clone(),
@@ -232,7 +234,9 @@ impl Graph {
                 shape_text(&want)
             )));
         }
-        Ok(data.to_vec())
+        out.clear();
+        out.extend_from_slice(data);
+        Ok(())
     }
 
     fn input_shape(&self, name: &str) -> Result<Vec<i64>, String> {

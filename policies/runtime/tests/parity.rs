@@ -91,4 +91,13 @@ fn diffusion_policy_matches_pytorch() {
     let d = max_abs_diff(&chunk, &read_f32(&dir, "chunk.f32"));
     println!("DP tiny, DDIM 10 steps in Rust: max diff {d:e}");
     assert!(d <= TOLERANCE, "the denoised chunk differs by {d}");
+
+    // The console's path reuses one output buffer (and the bundle its encoder output)
+    // from query to query: a query on other images in between changes nothing.
+    let mut reused = vec![f32::NAN; 7];
+    let other: Vec<f32> = images.iter().map(|v| -v).collect();
+    b.infer_normalized_into(&other, &noise, &mut reused).unwrap();
+    assert!(max_abs_diff(&reused, &chunk) > 0.0, "other images, same chunk");
+    b.infer_normalized_into(&images, &noise, &mut reused).unwrap();
+    assert_eq!(reused, chunk);
 }

@@ -136,3 +136,45 @@ fn bad_frames_are_refused_with_the_camera() {
         .to_string();
     assert!(e.contains("needs 192 numbers, the buffer has 191"), "{e}");
 }
+
+#[test]
+fn threaded_fill_is_identical_to_one_thread() {
+    // The console's four cameras at their native sizes, each frame different, in the order
+    // the manifest lists them; the workers take them largest first, so the blocks are
+    // written out of order and must still land in place.
+    let inputs: Vec<CameraInput> = (0..4)
+        .map(|_| input(32, 32, ResizeRule::CenterCrop))
+        .collect();
+    let frames = [
+        frame(320, 256, PixelFormat::Rgba8),
+        frame(160, 120, PixelFormat::Rgb8),
+        frame(320, 256, PixelFormat::Rgb8),
+        frame(100, 90, PixelFormat::Rgba8),
+    ];
+    let refs: Vec<Option<&CameraFrame>> = frames.iter().map(Some).collect();
+    let mut single = Preprocessor::new(&inputs);
+    let mut expected = vec![0.0; single.len()];
+    single.fill(&refs, &mut expected).unwrap();
+    for threads in [2, 3, 4, 9] {
+        let mut p = Preprocessor::with_threads(&inputs, threads);
+        assert_eq!(p.threads(), threads.min(4));
+        let mut out = vec![f32::NAN; p.len()];
+        for _ in 0..3 {
+            p.fill(&refs, &mut out).unwrap();
+            assert!(
+                out.iter()
+                    .zip(&expected)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "{threads} threads differ from one"
+            );
+        }
+    }
+    // A missing frame is still named, whatever the thread count.
+    let mut p = Preprocessor::with_threads(&inputs, 2);
+    let mut out = vec![0.0; p.len()];
+    let e = p
+        .fill(&[refs[0], refs[1], None, refs[3]], &mut out)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("which the policy takes as input 2"), "{e}");
+}
