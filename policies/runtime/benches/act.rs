@@ -442,8 +442,18 @@ fn act(threads: usize, rounds: usize) {
     let Some(dir) = bundle("act", "act_paper") else {
         return;
     };
+    // Which processor: the ratios differ between machines (AMX or not, for instance).
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_owned())
+        })
+        .unwrap_or_else(|| "unknown processor".into());
     println!(
-        "ACT, paper size, one query, {threads} threads, {rounds} interleaved rounds (ratios: median over rounds of time / PyTorch fp32 time in the same round)"
+        "ACT, paper size, one query, {threads} threads on {cpu}, {rounds} interleaved rounds (ratios: median over rounds of time / PyTorch fp32 time in the same round)"
     );
     let openvino = srt_policy::runtime::find_openvino_build()
         .filter(|_| wanted("fastest") || wanted("ort_openvino_fp32"));
