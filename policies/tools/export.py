@@ -87,6 +87,21 @@ def write_f32(path: Path, t: torch.Tensor | np.ndarray) -> None:
     path.write_bytes(np.ascontiguousarray(a, dtype="<f4").tobytes())
 
 
+def write_parity(out: Path, comment: str, input_shape, tensors: dict, **extra) -> None:
+    """PyTorch's outputs for the parity input: `parity/<name>.f32` each, and `parity.json`
+    listing them (the Rust parity test and `--check` read these)."""
+    parity = out / "parity"
+    parity.mkdir(exist_ok=True)
+    for name, t in tensors.items():
+        write_f32(parity / f"{name}.f32", t)
+    (parity / "parity.json").write_text(json.dumps({
+        "comment": comment,
+        "input_shape": input_shape,
+        **extra,
+        "tensors": {name: {"file": f"{name}.f32", "shape": list(t.shape)} for name, t in tensors.items()},
+    }, indent=1) + "\n")
+
+
 def export(model, args, path: Path, inputs, outputs) -> None:
     torch.onnx.export(model, args, str(path), input_names=inputs, output_names=outputs,
                       opset_version=OPSET, dynamo=False, do_constant_folding=True)
@@ -163,14 +178,8 @@ def export_act(cfg: m.ActConfig, out: Path, name: str, task: str, representation
         "",
     ])
     (out / "manifest.toml").write_text(text)
-    parity = out / "parity"
-    parity.mkdir(exist_ok=True)
-    write_f32(parity / "actions.f32", y)
-    (parity / "parity.json").write_text(json.dumps({
-        "comment": "PyTorch eager fp32 outputs for the input of export.py's parity_input",
-        "input_shape": shape,
-        "tensors": {"actions": {"file": "actions.f32", "shape": list(y.shape)}},
-    }, indent=1) + "\n")
+    write_parity(out, "PyTorch eager fp32 outputs for the input of export.py's parity_input", shape,
+                 {"actions": y})
     print(f"{out}: ACT, {params} parameters")
 
 
@@ -231,25 +240,11 @@ def export_diffusion(cfg: m.DiffusionConfig, out: Path, name: str, task: str, re
         "",
     ])
     (out / "manifest.toml").write_text(text)
-    parity = out / "parity"
-    parity.mkdir(exist_ok=True)
-    write_f32(parity / "global_cond.f32", cond)
-    write_f32(parity / "noise_in.f32", noise)
-    write_f32(parity / "noise_pred.f32", eps)
-    write_f32(parity / "chunk.f32", chunk)
-    (parity / "parity.json").write_text(json.dumps({
-        "comment": "PyTorch eager fp32 outputs for the input of export.py's parity_input; "
-                   f"noise_pred is the noise predictor at timestep {cfg.train_steps - 1} on noise_in; "
-                   f"chunk is DDIM from noise_in in {PARITY_DDIM_STEPS} steps",
-        "input_shape": shape,
-        "ddim_steps": PARITY_DDIM_STEPS,
-        "tensors": {
-            "global_cond": {"file": "global_cond.f32", "shape": list(cond.shape)},
-            "noise_in": {"file": "noise_in.f32", "shape": list(noise.shape)},
-            "noise_pred": {"file": "noise_pred.f32", "shape": list(eps.shape)},
-            "chunk": {"file": "chunk.f32", "shape": list(chunk.shape)},
-        },
-    }, indent=1) + "\n")
+    write_parity(out, "PyTorch eager fp32 outputs for the input of export.py's parity_input; "
+                      f"noise_pred is the noise predictor at timestep {cfg.train_steps - 1} on noise_in; "
+                      f"chunk is DDIM from noise_in in {PARITY_DDIM_STEPS} steps", shape,
+                 {"global_cond": cond, "noise_in": noise, "noise_pred": eps, "chunk": chunk},
+                 ddim_steps=PARITY_DDIM_STEPS)
     print(f"{out}: Diffusion Policy, {params} parameters")
 
 
