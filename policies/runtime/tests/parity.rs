@@ -96,8 +96,13 @@ fn diffusion_policy_matches_pytorch() {
     // from query to query: a query on other images in between changes nothing.
     let mut reused = vec![f32::NAN; 7];
     let other: Vec<f32> = images.iter().map(|v| -v).collect();
-    b.infer_normalized_into(&other, &noise, &mut reused).unwrap();
-    assert!(max_abs_diff(&reused, &chunk) > 0.0, "other images, same chunk");
-    b.infer_normalized_into(&images, &noise, &mut reused).unwrap();
+    b.infer_normalized_into(&other, &noise, &mut reused)
+        .unwrap();
+    assert!(
+        max_abs_diff(&reused, &chunk) > 0.0,
+        "other images, same chunk"
+    );
+    b.infer_normalized_into(&images, &noise, &mut reused)
+        .unwrap();
     assert_eq!(reused, chunk);
 }
