@@ -267,6 +267,23 @@ fn wait_for<T>(timeout: Duration, mut f: impl FnMut() -> Option<T>) -> Option<T>
     None
 }
 
+/// The gate's states in order, from the state changes in the session log's recent events
+/// (starting from the first change's `from`).
+fn logged_states(log: &SessionLog) -> Vec<GateState> {
+    let recent = log.recent();
+    let recent = srt_console::bus::lock(&recent);
+    let mut states = Vec::new();
+    for e in &recent.events {
+        if let srt_core::safety::EventKind::StateChanged { from, to } = &e.kind {
+            if states.is_empty() {
+                states.push(*from);
+            }
+            states.push(*to);
+        }
+    }
+    states
+}
+
 fn headless(
     args: &ConsoleArgs,
     settings: &PipelineSettings,
@@ -367,6 +384,21 @@ fn headless(
         std::thread::sleep(Duration::from_millis(20));
     }
     let s = pipeline.control.snapshot();
+    // The gate's own record of its states: sampling every 20 ms misses a state that lasts a
+    // tick (a chunk that faults within 10 ms of Running). Its events reach the log's
+    // thread through a channel, so wait for the final state to arrive there.
+    let waited = Instant::now();
+    loop {
+        let logged = logged_states(log);
+        if logged.last() == Some(&s.gate.state) || waited.elapsed() > Duration::from_millis(500) {
+            if logged.len() > 1 {
+                states = logged;
+            }
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    reached_running |= states.contains(&GateState::Running);
     let status = pipeline.inference.status();
     let moved = |arm: ArmId| -> f64 {
         match (&start_poses, &s.robot) {

@@ -100,15 +100,20 @@ fn a_nan_output_while_running_faults_the_gate_and_the_fault_says_why() {
             && fault.contains("not a number the robot can be sent"),
         "{fault}"
     );
-    // `reached_running` and `states` are sampled every 20 ms and miss a Running of one
-    // tick (the NaN chunk can come back within 10 ms): the session log below is the record.
+    // The report's states are the gate's own record (its state changes), so a Running of
+    // a single tick (the NaN chunk can come back within 10 ms) is in them.
     let states: Vec<&str> = report["states"]
         .as_array()
         .unwrap()
         .iter()
         .map(|s| s.as_str().unwrap())
         .collect();
-    assert_eq!(states.last(), Some(&"Fault"), "{states:?}");
+    assert_eq!(
+        states,
+        ["Disconnected", "Idle", "Armed", "Running", "Fault"],
+        "{report}"
+    );
+    assert_eq!(report["reached_running"], true, "{report}");
 
     // No chunk was ever executed: the gate never servoed, it held on the fault, and the
     // tools stayed where they were.
