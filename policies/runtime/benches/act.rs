@@ -678,19 +678,26 @@ fn act(threads: usize, rounds: usize) {
         );
     }
     if let Some(fast) = ratio_of("fastest") {
-        let peers_best = ["pytorch_bf16", "openvino_bf16"]
-            .iter()
-            .filter_map(|k| ratio_of(k))
-            .fold(1.0, f64::min);
+        let peers: Vec<(&str, f64)> = ["pytorch_fp32", "pytorch_bf16", "openvino_bf16"]
+            .into_iter()
+            .filter_map(|k| ratio_of(k).map(|r| (k, r)))
+            .collect();
+        let (best_name, peers_best) = peers.iter().copied().fold(
+            ("none", f64::INFINITY),
+            |a, b| if b.1 < a.1 { b } else { a },
+        );
         let f = &child_report["fastest"];
         let h = &child_report["heldout"];
         println!(
-            "  goal fastest <= 0.25× PyTorch and faster than every peer: {} ({fast:.2}×; best peer {peers_best:.2}×)",
-            if fast <= 0.25 && fast < peers_best {
+            "  goal fastest <= 0.25× PyTorch and faster than every peer: {} ({fast:.2}×; best of the {} peers that ran: {best_name} {peers_best:.2}×)",
+            if fast <= 0.25 && fast < peers_best && peers.len() == 3 {
                 "met"
+            } else if peers.len() < 3 {
+                "not judged"
             } else {
                 "NOT met"
-            }
+            },
+            peers.len()
         );
         println!(
             "  fastest path decoded vs fp32: parity input {:.3} mm, {:.3}° (vs PyTorch); {} held-out simulator observations: worst {:.3} mm, {:.3}° ({:.1} % of RMS) (vs ort fp32 CPU EP); goal 0.5 mm and 0.5°: {}",
