@@ -2,8 +2,9 @@
 //! older one, so a slow reader never backs a writer up) and the per-camera frame times the
 //! control loop checks. Every lock here is held only to move or clone a value.
 
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Mutex, MutexGuard, PoisonError};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
+use std::thread::JoinHandle;
 
 use srt_core::camera::CameraId;
 use srt_core::time::Timestamp;
@@ -12,6 +13,58 @@ use srt_core::time::Timestamp;
 /// panic elsewhere cannot leave one half-written.
 pub fn lock<T>(mutex: &Mutex<T>) -> MutexGuard<'_, T> {
     mutex.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// A named thread that runs until asked to stop: its stop flag and its handle. Stopping (or
+/// dropping) sets the flag and waits for it; every long-lived console thread is one.
+#[derive(Debug)]
+pub struct StoppableThread {
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl StoppableThread {
+    /// Starts `body` on a thread called `name`; `body` polls the flag it is given.
+    pub fn spawn(
+        name: &str,
+        body: impl FnOnce(&AtomicBool) + Send + 'static,
+    ) -> std::io::Result<StoppableThread> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = Arc::clone(&stop);
+        let thread = std::thread::Builder::new()
+            .name(name.to_owned())
+            .spawn(move || body(&flag))?;
+        Ok(StoppableThread {
+            stop,
+            thread: Some(thread),
+        })
+    }
+
+    /// Whether the thread has not been stopped yet.
+    pub fn is_running(&self) -> bool {
+        self.thread.is_some()
+    }
+
+    /// Whether the thread ended without being asked to.
+    pub fn ended_on_its_own(&self) -> bool {
+        self.thread.as_ref().is_some_and(JoinHandle::is_finished)
+            && !self.stop.load(Ordering::Relaxed)
+    }
+
+    /// Asks the thread to stop and waits for it.
+    pub fn stop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(thread) = self.thread.take() {
+            // A thread that panicked has already stopped; there is nothing more to do.
+            let _ = thread.join();
+        }
+    }
+}
+
+impl Drop for StoppableThread {
+    fn drop(&mut self) {
+        self.stop();
+    }
 }
 
 /// A one-value mailbox: `put` replaces whatever is unread.

@@ -2,15 +2,14 @@
 //! for the GUI and inference, records capture times for the control loop's freshness check,
 //! and measures each feed's frame rate. A camera that stops is reported, not fatal.
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
 use std::time::Duration;
 
 use srt_core::camera::{CameraFrame, CameraId, CameraSource};
 use srt_core::time::{Clock, Timestamp};
 
-use crate::bus::{CameraTimes, index_of, lock};
+use crate::bus::{CameraTimes, StoppableThread, index_of, lock};
 
 /// One feed as the GUI and inference see it.
 #[derive(Debug, Clone, Default)]
@@ -49,27 +48,8 @@ impl Feeds {
     }
 }
 
-/// The running camera thread.
-pub struct CameraThread {
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
-}
-
-impl CameraThread {
-    /// Stops polling and waits for the thread.
-    pub fn stop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-impl Drop for CameraThread {
-    fn drop(&mut self) {
-        self.stop();
-    }
-}
+/// The running camera thread (`stop` stops polling and waits for it).
+pub type CameraThread = StoppableThread;
 
 /// Polls `sources` every `poll_period` on the thread `srt-cameras`.
 pub fn spawn(
@@ -79,58 +59,50 @@ pub fn spawn(
     clock: Arc<dyn Clock>,
     poll_period: Duration,
 ) -> std::io::Result<CameraThread> {
-    let stop = Arc::new(AtomicBool::new(false));
-    let thread_stop = Arc::clone(&stop);
-    let thread = std::thread::Builder::new()
-        .name("srt-cameras".to_owned())
-        .spawn(move || {
-            // Arrival times of recent frames per camera, for the rate.
-            let mut arrivals: Vec<Vec<Timestamp>> = vec![Vec::new(); sources.len()];
-            while !thread_stop.load(Ordering::Relaxed) {
-                for (i, source) in sources.iter_mut().enumerate() {
-                    let camera = source.camera();
-                    match source.latest() {
-                        Ok(Some(frame)) => match frame.validate() {
-                            Ok(()) => {
-                                let now = clock.now();
-                                let recent = &mut arrivals[i];
-                                recent.push(now);
-                                recent.retain(|t| now.seconds_since(*t) <= 1.0);
-                                let fps = if recent.len() >= 2 {
-                                    let span = now.seconds_since(recent[0]);
-                                    if span > 0.0 {
-                                        (recent.len() - 1) as f64 / span
-                                    } else {
-                                        0.0
-                                    }
+    StoppableThread::spawn("srt-cameras", move |thread_stop| {
+        // Arrival times of recent frames per camera, for the rate.
+        let mut arrivals: Vec<Vec<Timestamp>> = vec![Vec::new(); sources.len()];
+        while !thread_stop.load(Ordering::Relaxed) {
+            for (i, source) in sources.iter_mut().enumerate() {
+                let camera = source.camera();
+                match source.latest() {
+                    Ok(Some(frame)) => match frame.validate() {
+                        Ok(()) => {
+                            let now = clock.now();
+                            let recent = &mut arrivals[i];
+                            recent.push(now);
+                            recent.retain(|t| now.seconds_since(*t) <= 1.0);
+                            let fps = if recent.len() >= 2 {
+                                let span = now.seconds_since(recent[0]);
+                                if span > 0.0 {
+                                    (recent.len() - 1) as f64 / span
                                 } else {
                                     0.0
-                                };
-                                times.record(camera, frame.captured_at);
-                                feeds.update(camera, |f| {
-                                    f.frame = Some(frame);
-                                    f.fps = fps;
-                                    f.error = None;
-                                    f.frames += 1;
-                                });
-                            }
-                            Err(e) => feeds.update(camera, |f| {
-                                f.refused += 1;
-                                f.error = Some(e.to_string());
-                            }),
-                        },
-                        Ok(None) => {}
+                                }
+                            } else {
+                                0.0
+                            };
+                            times.record(camera, frame.captured_at);
+                            feeds.update(camera, |f| {
+                                f.frame = Some(frame);
+                                f.fps = fps;
+                                f.error = None;
+                                f.frames += 1;
+                            });
+                        }
                         Err(e) => feeds.update(camera, |f| {
+                            f.refused += 1;
                             f.error = Some(e.to_string());
-                            f.fps = 0.0;
                         }),
-                    }
+                    },
+                    Ok(None) => {}
+                    Err(e) => feeds.update(camera, |f| {
+                        f.error = Some(e.to_string());
+                        f.fps = 0.0;
+                    }),
                 }
-                std::thread::sleep(poll_period);
             }
-        })?;
-    Ok(CameraThread {
-        stop,
-        thread: Some(thread),
+            std::thread::sleep(poll_period);
+        }
     })
 }

@@ -9,10 +9,9 @@
 //! every rule is testable with a manual clock; [`spawn`] runs it against a real one.
 
 use std::collections::VecDeque;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
 use std::time::Duration;
 
 use srt_core::backend::{ArmCommand, RobotBackend, RobotCommand, RobotState};
@@ -27,7 +26,7 @@ use srt_core::safety::{
 use srt_core::time::{Clock, Timestamp};
 use thiserror::Error;
 
-use crate::bus::{CameraTimes, Latest, lock};
+use crate::bus::{CameraTimes, Latest, StoppableThread, lock};
 
 /// What the operator (through the GUI) or an input device sends the control loop.
 #[derive(Debug, Clone, PartialEq)]
@@ -842,28 +841,8 @@ fn limit_step(from: &ArmTarget, wanted: &ArmTarget, safety: &SafetyConfig) -> Ar
     target
 }
 
-/// The running control thread.
-pub struct ControlThread {
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
-}
-
-impl ControlThread {
-    /// Stops the loop (the backend is dropped with it) and waits for the thread.
-    pub fn stop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(thread) = self.thread.take() {
-            // A panicked loop has already stopped commanding; nothing more to do.
-            let _ = thread.join();
-        }
-    }
-}
-
-impl Drop for ControlThread {
-    fn drop(&mut self) {
-        self.stop();
-    }
-}
+/// The running control thread (`stop` stops the loop, which drops the backend, and waits).
+pub type ControlThread = StoppableThread;
 
 /// Puts the calling thread on the FIFO real-time policy (priority 60 of 1–99: above every
 /// normal thread, below the kernel's own), or says why the OS refused.
@@ -884,51 +863,43 @@ fn raise_to_realtime() -> Result<(), String> {
 /// ticks it waits on its message channel, so a deadman release (or a stop) is acted on at
 /// once instead of at the next tick.
 pub fn spawn(mut control: ControlLoop, clock: Arc<dyn Clock>) -> std::io::Result<ControlThread> {
-    let stop = Arc::new(AtomicBool::new(false));
-    let thread_stop = Arc::clone(&stop);
-    let thread = std::thread::Builder::new()
-        .name("srt-control".to_owned())
-        .spawn(move || {
-            if control.config.realtime {
-                control.stats.realtime = raise_to_realtime();
+    StoppableThread::spawn("srt-control", move |thread_stop| {
+        if control.config.realtime {
+            control.stats.realtime = raise_to_realtime();
+        }
+        let period_s = control.config.period_s;
+        let mut next = clock.now();
+        while !thread_stop.load(Ordering::Relaxed) {
+            let now = clock.now();
+            let remaining_s = next.seconds_since(now);
+            if remaining_s > 0.0 {
+                // Wait for the deadline or an urgent message, whichever is first.
+                let wait = Duration::from_secs_f64(remaining_s.min(0.005));
+                if control.receive_between_ticks(wait) == Some(true) {
+                    let started = clock.now();
+                    control.tick(started);
+                    control.stats.early_ticks += 1;
+                    control.stats.last_duration_s = clock.now().seconds_since(started);
+                }
+                continue;
             }
-            let period_s = control.config.period_s;
-            let mut next = clock.now();
-            while !thread_stop.load(Ordering::Relaxed) {
-                let now = clock.now();
-                let remaining_s = next.seconds_since(now);
-                if remaining_s > 0.0 {
-                    // Wait for the deadline or an urgent message, whichever is first.
-                    let wait = Duration::from_secs_f64(remaining_s.min(0.005));
-                    if control.receive_between_ticks(wait) == Some(true) {
-                        let started = clock.now();
-                        control.tick(started);
-                        control.stats.early_ticks += 1;
-                        control.stats.last_duration_s = clock.now().seconds_since(started);
-                    }
-                    continue;
-                }
-                let lateness_s = -remaining_s;
-                control.tick(now);
-                let stats = &mut control.stats;
-                stats.ticks += 1;
-                stats.last_duration_s = clock.now().seconds_since(now);
-                if stats.recent_lateness_s.len() >= 1000 {
-                    stats.recent_lateness_s.pop_front();
-                }
-                stats.recent_lateness_s.push_back(lateness_s);
-                next = next.add_secs_f64(period_s);
-                if lateness_s > period_s {
-                    // Far behind (the machine stalled): restart the schedule rather than
-                    // running a burst of ticks to catch up.
-                    stats.overruns += 1;
-                    next = now.add_secs_f64(period_s);
-                }
+            let lateness_s = -remaining_s;
+            control.tick(now);
+            let stats = &mut control.stats;
+            stats.ticks += 1;
+            stats.last_duration_s = clock.now().seconds_since(now);
+            if stats.recent_lateness_s.len() >= 1000 {
+                stats.recent_lateness_s.pop_front();
             }
-        })?;
-    Ok(ControlThread {
-        stop,
-        thread: Some(thread),
+            stats.recent_lateness_s.push_back(lateness_s);
+            next = next.add_secs_f64(period_s);
+            if lateness_s > period_s {
+                // Far behind (the machine stalled): restart the schedule rather than
+                // running a burst of ticks to catch up.
+                stats.overruns += 1;
+                next = now.add_secs_f64(period_s);
+            }
+        }
     })
 }
 

@@ -19,7 +19,6 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
 use std::time::Duration;
 
 use gilrs::{Axis, Button, EventType, GamepadId, Gilrs};
@@ -27,7 +26,7 @@ use srt_core::safety::{DeadmanSample, DeadmanSource};
 use srt_core::time::{Clock, Timestamp};
 use thiserror::Error;
 
-use crate::bus::lock;
+use crate::bus::{StoppableThread, lock};
 
 /// Every button a configuration may name, with its name (gilrs' own spelling).
 pub const BUTTONS: [(&str, Button); 19] = [
@@ -374,15 +373,14 @@ pub fn deadman_sample(state: &GamepadState, now: Timestamp) -> DeadmanSample {
 
 /// The running gamepad thread.
 pub struct GamepadThread {
-    stop: Arc<AtomicBool>,
+    thread: StoppableThread,
     state: Arc<Mutex<GamepadState>>,
-    thread: Option<JoinHandle<()>>,
 }
 
 impl std::fmt::Debug for GamepadThread {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("GamepadThread")
-            .field("running", &self.thread.is_some())
+            .field("running", &self.thread.is_running())
             .field("state", &*lock(&self.state))
             .finish()
     }
@@ -401,51 +399,43 @@ impl GamepadThread {
         config: GamepadConfig,
     ) -> Result<GamepadThread, GamepadError> {
         config.validate()?;
-        let stop = Arc::new(AtomicBool::new(false));
         let state = Arc::new(Mutex::new(GamepadState::default()));
         let (ready_tx, ready_rx) = mpsc::sync_channel::<Result<(), String>>(1);
-        let thread_stop = Arc::clone(&stop);
         let thread_state = Arc::clone(&state);
-        let thread = std::thread::Builder::new()
-            .name("srt-gamepad".to_owned())
-            .spawn(move || {
-                // gilrs is created here because its context is not `Send`.
-                let gilrs = match Gilrs::new() {
-                    Ok(g) => g,
-                    Err(gilrs::Error::NotImplemented(_)) => {
-                        let _ = ready_tx.send(Err(
-                            "gilrs does not support gamepads on this platform".to_owned(),
-                        ));
-                        return;
-                    }
-                    Err(e) => {
-                        let _ = ready_tx.send(Err(e.to_string()));
-                        return;
-                    }
-                };
-                let _ = ready_tx.send(Ok(()));
-                drop(ready_tx);
-                run(
-                    gilrs,
-                    &sink,
-                    clock.as_ref(),
-                    &config,
-                    &thread_stop,
-                    &thread_state,
-                );
-            })?;
+        let mut thread = StoppableThread::spawn("srt-gamepad", move |thread_stop| {
+            // gilrs is created here because its context is not `Send`.
+            let gilrs = match Gilrs::new() {
+                Ok(g) => g,
+                Err(gilrs::Error::NotImplemented(_)) => {
+                    let _ = ready_tx.send(Err(
+                        "gilrs does not support gamepads on this platform".to_owned()
+                    ));
+                    return;
+                }
+                Err(e) => {
+                    let _ = ready_tx.send(Err(e.to_string()));
+                    return;
+                }
+            };
+            let _ = ready_tx.send(Ok(()));
+            drop(ready_tx);
+            run(
+                gilrs,
+                &sink,
+                clock.as_ref(),
+                &config,
+                thread_stop,
+                &thread_state,
+            );
+        })?;
         match ready_rx.recv() {
-            Ok(Ok(())) => Ok(GamepadThread {
-                stop,
-                state,
-                thread: Some(thread),
-            }),
+            Ok(Ok(())) => Ok(GamepadThread { thread, state }),
             Ok(Err(e)) => {
-                let _ = thread.join();
+                thread.stop();
                 Err(GamepadError::Init(e))
             }
             Err(mpsc::RecvError) => {
-                let _ = thread.join();
+                thread.stop();
                 Err(GamepadError::Init(
                     "the gamepad thread ended while starting gilrs".to_owned(),
                 ))
@@ -456,9 +446,7 @@ impl GamepadThread {
     /// The latest reading. If the thread ended on its own (it should not), says so in
     /// `error`, with the deadman released.
     pub fn state(&self) -> GamepadState {
-        let ended = self.thread.as_ref().is_some_and(JoinHandle::is_finished)
-            && !self.stop.load(Ordering::Relaxed);
-        if ended {
+        if self.thread.ended_on_its_own() {
             return GamepadState {
                 error: Some("the gamepad thread stopped unexpectedly".to_owned()),
                 ..GamepadState::default()
@@ -469,16 +457,7 @@ impl GamepadThread {
 
     /// Stops the thread (it sends one last not-held sample) and waits for it.
     pub fn stop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-impl Drop for GamepadThread {
-    fn drop(&mut self) {
-        self.stop();
+        self.thread.stop();
     }
 }
 

@@ -15,7 +15,6 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, Receiver, SyncSender, TryRecvError};
 use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
 use std::time::Duration;
 
 use rand::SeedableRng;
@@ -33,7 +32,7 @@ use srt_sim::backend::SnapshotHandle;
 use srt_sim::scripted_policy::{ScriptedPolicy, ScriptedPolicyConfig};
 use srt_sim::tasks::{Task, TaskSpec};
 
-use crate::bus::{Latest, lock, quantile};
+use crate::bus::{Latest, StoppableThread, lock, quantile};
 use crate::cameras::Feeds;
 use crate::control::{ChunkMessage, ControlHandles, QueryPurpose, QueryRequest};
 
@@ -130,10 +129,10 @@ enum Command {
 
 /// The thread's handles.
 pub struct InferenceThread {
+    /// First, so that dropping stops the thread before its command channel closes.
+    thread: StoppableThread,
     commands: SyncSender<Command>,
     status: Arc<Mutex<InferenceStatus>>,
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
 }
 
 /// What inference reads.
@@ -189,17 +188,14 @@ impl InferenceThread {
     pub fn spawn(context: InferenceContext) -> std::io::Result<InferenceThread> {
         let (commands, rx) = mpsc::sync_channel(16);
         let status = Arc::new(Mutex::new(InferenceStatus::default()));
-        let stop = Arc::new(AtomicBool::new(false));
         let thread_status = Arc::clone(&status);
-        let thread_stop = Arc::clone(&stop);
-        let thread = std::thread::Builder::new()
-            .name("srt-inference".to_owned())
-            .spawn(move || run(&context, &rx, &thread_status, &thread_stop))?;
+        let thread = StoppableThread::spawn("srt-inference", move |stop| {
+            run(&context, &rx, &thread_status, stop);
+        })?;
         Ok(InferenceThread {
+            thread,
             commands,
             status,
-            stop,
-            thread: Some(thread),
         })
     }
 
@@ -226,16 +222,7 @@ impl InferenceThread {
 
     /// Stops the thread (after its current query) and waits for it.
     pub fn stop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-impl Drop for InferenceThread {
-    fn drop(&mut self) {
-        self.stop();
+        self.thread.stop();
     }
 }
 
