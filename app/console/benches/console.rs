@@ -8,8 +8,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
 
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use egui_kittest::Harness;
@@ -62,10 +62,50 @@ fn poses() -> Bimanual<Pose> {
 
 const JAW_RAD: f64 = 0.3;
 
+/// The first hold command at or after a time, lock-free. The control thread runs at
+/// real-time priority: a lock shared with the normal-priority bench thread could make it
+/// wait on that thread (priority inversion) and charge the bench's scheduling to the loop.
+#[derive(Default)]
+struct HoldProbe {
+    /// Holds before this time (seconds, f64 bits) are not the ones watched for.
+    after_s: AtomicU64,
+    /// The first hold at or after `after_s`; an earlier value is a stale one.
+    first_s: AtomicU64,
+}
+
+impl HoldProbe {
+    /// Watches for the first hold at or after `t0`.
+    fn watch_from(&self, t0: Timestamp) {
+        self.after_s
+            .store(t0.as_secs_f64().to_bits(), Ordering::Release);
+    }
+
+    /// Called by the backend, on the control thread, for every hold.
+    fn record(&self, now: Timestamp) {
+        let after_s = f64::from_bits(self.after_s.load(Ordering::Acquire));
+        let now_s = now.as_secs_f64();
+        if now_s < after_s {
+            return;
+        }
+        // Only fails when a hold since `after_s` is already there: the first one stays.
+        let _ = self
+            .first_s
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |current| {
+                (f64::from_bits(current) < after_s).then_some(now_s.to_bits())
+            });
+    }
+
+    /// The first hold at or after `t0`, once it has arrived.
+    fn first_since(&self, t0: Timestamp) -> Option<Timestamp> {
+        let first_s = f64::from_bits(self.first_s.load(Ordering::Acquire));
+        (first_s >= t0.as_secs_f64()).then(|| Timestamp::from_secs_f64(first_s))
+    }
+}
+
 /// Always ready, always at the same pose; records when each hold arrives.
 struct FakeBackend {
     clock: Arc<dyn Clock>,
-    holds: Arc<Mutex<Vec<Timestamp>>>,
+    holds: Arc<HoldProbe>,
     servos: Arc<AtomicU64>,
 }
 
@@ -89,11 +129,7 @@ impl RobotBackend for FakeBackend {
 
     fn send(&mut self, command: RobotCommand) -> Result<(), BackendError> {
         match command.command {
-            ArmCommand::Hold => self
-                .holds
-                .lock()
-                .expect("hold log poisoned")
-                .push(self.clock.now()),
+            ArmCommand::Hold => self.holds.record(self.clock.now()),
             ArmCommand::ServoCp { .. } => {
                 self.servos.fetch_add(1, Ordering::Relaxed);
             }
@@ -134,7 +170,7 @@ struct ReleaseResult {
 
 fn bench_release(trials: usize) -> ReleaseResult {
     let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
-    let holds = Arc::new(Mutex::new(Vec::new()));
+    let holds = Arc::new(HoldProbe::default());
     let servos = Arc::new(AtomicU64::new(0));
     let backend = FakeBackend {
         clock: Arc::clone(&clock),
@@ -251,17 +287,13 @@ fn bench_release(trials: usize) -> ReleaseResult {
             Duration::from_secs_f64(rng.random_range(0.005..0.025)),
         );
         let t0 = clock.now();
+        holds.watch_from(t0);
         heartbeat(&handles, clock.as_ref(), false);
         let mut t1 = None;
         let wait_start = Instant::now();
         while wait_start.elapsed() < Duration::from_millis(500) {
-            if let Some(t) = holds
-                .lock()
-                .expect("hold log poisoned")
-                .iter()
-                .find(|t| **t >= t0)
-            {
-                t1 = Some(*t);
+            if let Some(t) = holds.first_since(t0) {
+                t1 = Some(t);
                 break;
             }
             // t1 is stamped by the backend, so polling slowly costs no accuracy and leaves
@@ -272,7 +304,6 @@ fn bench_release(trials: usize) -> ReleaseResult {
             Some(t1) => latencies_ms.push(t1.seconds_since(t0) * 1e3),
             None => failures += 1,
         }
-        holds.lock().expect("hold log poisoned").clear();
         // Released for a moment (still heartbeating), so the next press is a new press.
         for _ in 0..2 {
             heartbeat(&handles, clock.as_ref(), false);
