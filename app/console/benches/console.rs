@@ -164,8 +164,19 @@ fn hold_for(handles: &ControlHandles, clock: &dyn Clock, duration: Duration) {
 
 struct ReleaseResult {
     latencies_ms: Vec<f64>,
+    /// Per trial: whether the hypervisor took a CPU from this machine during it.
+    stolen: Vec<bool>,
     failures: usize,
     early_ticks: u64,
+}
+
+/// CPU time the hypervisor took from this virtual machine since boot (the "steal" column of
+/// /proc/stat, in clock ticks), or None where it is not reported. A vCPU taken away for
+/// milliseconds stalls even a real-time thread, and nothing inside the machine can stop it.
+fn steal_ticks() -> Option<u64> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let cpu = stat.lines().next()?.strip_prefix("cpu ")?;
+    cpu.split_whitespace().nth(7)?.parse().ok()
 }
 
 fn bench_release(trials: usize) -> ReleaseResult {
@@ -251,6 +262,7 @@ fn bench_release(trials: usize) -> ReleaseResult {
 
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let mut latencies_ms = Vec::with_capacity(trials);
+    let mut stolen = Vec::with_capacity(trials);
     let mut failures = 0;
     for _ in 0..trials {
         // Press until Running and a servo command has gone out since this press.
@@ -286,6 +298,7 @@ fn bench_release(trials: usize) -> ReleaseResult {
             clock.as_ref(),
             Duration::from_secs_f64(rng.random_range(0.005..0.025)),
         );
+        let steal_before = steal_ticks();
         let t0 = clock.now();
         holds.watch_from(t0);
         heartbeat(&handles, clock.as_ref(), false);
@@ -301,7 +314,10 @@ fn bench_release(trials: usize) -> ReleaseResult {
             std::thread::sleep(Duration::from_micros(200));
         }
         match t1 {
-            Some(t1) => latencies_ms.push(t1.seconds_since(t0) * 1e3),
+            Some(t1) => {
+                latencies_ms.push(t1.seconds_since(t0) * 1e3);
+                stolen.push(matches!((steal_before, steal_ticks()), (Some(a), Some(b)) if b > a));
+            }
             None => failures += 1,
         }
         // Released for a moment (still heartbeating), so the next press is a new press.
@@ -316,6 +332,7 @@ fn bench_release(trials: usize) -> ReleaseResult {
     thread.stop();
     ReleaseResult {
         latencies_ms,
+        stolen,
         failures,
         early_ticks,
     }
@@ -620,7 +637,7 @@ fn main() {
     let l = &release.latencies_ms;
     let over = l.iter().filter(|v| **v > PERIOD_MS).count();
     println!(
-        "    trials {}  failures {}  median {:.3} ms  p99 {:.3} ms  max {:.3} ms  > {PERIOD_MS} ms: {}  (early ticks {})\n",
+        "    trials {}  failures {}  median {:.3} ms  p99 {:.3} ms  max {:.3} ms  > {PERIOD_MS} ms: {}  (early ticks {})",
         l.len(),
         release.failures,
         quantile(l, 0.5),
@@ -629,6 +646,30 @@ fn main() {
         over,
         release.early_ticks
     );
+    // The trials during which the hypervisor took a CPU away, told apart: such a stall is
+    // the host's, not the control loop's.
+    let unstolen: Vec<f64> = l
+        .iter()
+        .zip(&release.stolen)
+        .filter(|(_, stolen)| !**stolen)
+        .map(|(v, _)| *v)
+        .collect();
+    let over_stolen = l
+        .iter()
+        .zip(&release.stolen)
+        .filter(|(v, stolen)| **stolen && **v > PERIOD_MS)
+        .count();
+    if steal_ticks().is_some() {
+        println!(
+            "    hypervisor steal (/proc/stat) during {} trials, {over_stolen} of the {over} over {PERIOD_MS} ms; the {} trials without: p99 {:.3} ms  max {:.3} ms\n",
+            l.len() - unstolen.len(),
+            unstolen.len(),
+            quantile(&unstolen, 0.99),
+            max(&unstolen)
+        );
+    } else {
+        println!("    (this machine reports no hypervisor steal: every trial counts as without)\n");
+    }
 
     println!(
         "[2] Control-loop lateness at 100 Hz, GUI rendering + inference running, scale 0.5 (goal: p99 < 1 ms)"
@@ -712,6 +753,18 @@ fn main() {
         quantile(l, 0.99),
         max(l),
         verdict(over == 0 && release.failures == 0 && !l.is_empty())
+    );
+    println!(
+        "| the same, trials without steal ({}) | <= 10 ms all  | {:>7.3} ms | p99 {:>9.3} ms     | {:>7.3} ms | {} |",
+        unstolen.len(),
+        quantile(&unstolen, 0.5),
+        quantile(&unstolen, 0.99),
+        max(&unstolen),
+        verdict(
+            !unstolen.is_empty()
+                && release.failures == 0
+                && unstolen.iter().all(|v| *v <= PERIOD_MS)
+        )
     );
     println!(
         "| control lateness, 100 Hz, GUI on  | p99 < 1 ms    | {:>7.3} ms | p99 {:>9.3} ms     | {:>7.3} ms | {} |",
