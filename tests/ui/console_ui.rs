@@ -94,7 +94,11 @@ fn operator_flow_arm_run_hold_resume_fault_acknowledge() {
     config.cameras.scale = 0.25;
     config.deadman.sources = vec![srt_core::safety::DeadmanSource::Keyboard];
     let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
-    let log_dir = std::env::temp_dir().join(format!("srt-ui-{}", std::process::id()));
+    let log_tmp = tempfile::Builder::new()
+        .prefix("srt-ui-")
+        .tempdir()
+        .unwrap();
+    let log_dir = log_tmp.path().to_path_buf();
     let app = ConsoleApp::launch(config, clock, Some(&log_dir), &[]).unwrap();
     let log_path = app.log().path().unwrap().to_path_buf();
     let mut harness = Harness::builder()
@@ -229,7 +233,8 @@ fn operator_flow_arm_run_hold_resume_fault_acknowledge() {
     let out = if std::env::var_os("UPDATE_SNAPSHOTS").is_some() {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../screenshots/console/main.png")
     } else {
-        std::env::temp_dir().join(format!("srt-console-main-{}.png", std::process::id()))
+        // One file, overwritten by each run, to look at.
+        std::env::temp_dir().join("srt-console-main.png")
     };
     image.save(&out).unwrap();
     assert_screen_has_feeds_and_chunks(&image);
@@ -316,7 +321,11 @@ fn bundles_rejections_teleoperation_and_task_switch() {
         .unwrap_or_else(std::sync::PoisonError::into_inner);
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     // A copy of the tiny ACT bundle with a representation no policy has.
-    let broken = std::env::temp_dir().join(format!("srt-ui-bundles-{}", std::process::id()));
+    let broken_tmp = tempfile::Builder::new()
+        .prefix("srt-ui-bundles-")
+        .tempdir()
+        .unwrap();
+    let broken = broken_tmp.path().to_path_buf();
     let broken_bundle = broken.join("broken_act");
     std::fs::create_dir_all(&broken_bundle).unwrap();
     std::fs::copy(

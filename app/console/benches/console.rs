@@ -590,13 +590,16 @@ fn bench_window() -> Result<WindowResult, String> {
         .spawn()
         .map_err(|e| format!("no Xvfb ({e}); install the xvfb package"))?;
     std::thread::sleep(Duration::from_secs(2));
-    let runtime = std::env::temp_dir().join(format!("srt-xdg-{}", std::process::id()));
-    let _ = std::fs::create_dir_all(&runtime);
+    // Private (0700), as XDG_RUNTIME_DIR must be, and removed when the run ends.
+    let runtime = tempfile::Builder::new()
+        .prefix("srt-xdg-")
+        .tempdir()
+        .map_err(|e| format!("no temporary directory: {e}"))?;
     let out = Command::new(env!("CARGO_BIN_EXE_srt-console"))
         .args(["--frames", "150", "--camera-scale", "1.0", "--log-dir"])
-        .arg(runtime.join("sessions"))
+        .arg(runtime.path().join("sessions"))
         .env("DISPLAY", &display)
-        .env("XDG_RUNTIME_DIR", &runtime)
+        .env("XDG_RUNTIME_DIR", runtime.path())
         .output();
     let _ = xvfb.kill();
     let _ = xvfb.wait();

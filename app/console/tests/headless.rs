@@ -6,9 +6,15 @@
 
 use std::process::Command;
 
+/// A temporary directory for one test, removed when the test ends.
+fn temp_dir(prefix: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(prefix).tempdir().unwrap()
+}
+
 #[test]
 fn the_binary_runs_the_console_headless_and_the_robot_moves() {
-    let dir = std::env::temp_dir().join(format!("srt-headless-{}", std::process::id()));
+    let tmp = temp_dir("srt-headless-");
+    let dir = tmp.path();
     let out = Command::new(env!("CARGO_BIN_EXE_srt-console"))
         .args([
             "--headless",
@@ -20,7 +26,7 @@ fn the_binary_runs_the_console_headless_and_the_robot_moves() {
             "tissue_lift",
         ])
         .arg("--log-dir")
-        .arg(&dir)
+        .arg(dir)
         .env("NODEVICE_SELECT", "1")
         .output()
         .unwrap();
@@ -69,8 +75,8 @@ fn a_bad_flag_or_config_is_a_clear_error_not_a_panic() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("telepathy"), "{err}");
-    let dir = std::env::temp_dir().join(format!("srt-badcfg-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = temp_dir("srt-badcfg-");
+    let dir = tmp.path();
     let cfg = dir.join("console.toml");
     std::fs::write(&cfg, "[control]\nrate_hz = 3\n").unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_srt-console"))
@@ -92,8 +98,8 @@ fn a_bad_flag_or_config_is_a_clear_error_not_a_panic() {
 /// representation and misses it in the camera-centric one, on the same scene.
 #[test]
 fn camera_centric_fails_and_tool_centric_succeeds_on_the_same_scene() {
-    let dir = std::env::temp_dir().join(format!("srt-reps-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = temp_dir("srt-reps-");
+    let dir = tmp.path();
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let sim = std::fs::read_to_string(root.join("assets/config/simulator.toml"))
         .unwrap()

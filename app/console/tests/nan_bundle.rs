@@ -58,8 +58,11 @@ fn nan_bundle(dir: &Path) -> PathBuf {
 
 #[test]
 fn a_nan_output_while_running_faults_the_gate_and_the_fault_says_why() {
-    let dir = std::env::temp_dir().join(format!("srt-nan-bundle-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let tmp = tempfile::Builder::new()
+        .prefix("srt-nan-bundle-")
+        .tempdir()
+        .unwrap();
+    let dir = tmp.path();
     let bundles = dir.join("bundles");
     nan_bundle(&bundles);
     // No previews while Armed: the first query is the Running one, so the NaN arrives while

@@ -342,15 +342,17 @@ pub fn ensure_loaded(explicit: Option<&Path>, provider: Provider) -> Result<Load
 mod tests {
     use super::*;
 
-    fn temp_dir(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("srt-policy-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap_or_default();
-        d
+    /// A temporary directory, removed when the test ends.
+    fn temp_dir(name: &str) -> tempfile::TempDir {
+        tempfile::Builder::new()
+            .prefix(&format!("srt-policy-{name}-"))
+            .tempdir()
+            .unwrap_or_else(|e| panic!("temporary directory: {e}"))
     }
 
     #[test]
     fn absent_runtime_says_how_to_get_it() {
+        let empty = temp_dir("empty");
         let places = SearchPlaces {
             env: vec![
                 (
@@ -359,7 +361,7 @@ mod tests {
                 ),
                 (ENV_ORT_LIBRARY, None),
             ],
-            project_dirs: vec![temp_dir("empty")],
+            project_dirs: vec![empty.path().to_path_buf()],
             venvs: venvs_for(Provider::Cpu),
             system_dirs: vec![PathBuf::from("/nonexistent")],
         };
@@ -380,7 +382,8 @@ mod tests {
 
     #[test]
     fn the_search_order_is_config_env_project_system() {
-        let root = temp_dir("order");
+        let tmp = temp_dir("order");
+        let root = tmp.path().to_path_buf();
         let capi = root.join(".venv/lib/python3.11/site-packages/onnxruntime/capi");
         std::fs::create_dir_all(&capi).unwrap_or_default();
         let venv_lib = capi.join("libonnxruntime.so.1.32.0");

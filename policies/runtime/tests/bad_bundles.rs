@@ -22,15 +22,16 @@ fn bundles() -> PathBuf {
         .join("bundles")
 }
 
-/// A fresh copy of the bundle `name` in a temporary directory.
-fn copy_of(name: &str, case: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("srt-bad-bundle-{case}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+/// A fresh copy of the bundle `name` in a temporary directory, removed when dropped.
+fn copy_of(name: &str, case: &str) -> tempfile::TempDir {
+    let dir = tempfile::Builder::new()
+        .prefix(&format!("srt-bad-bundle-{case}-"))
+        .tempdir()
+        .unwrap();
     for entry in std::fs::read_dir(bundles().join(name)).unwrap() {
         let entry = entry.unwrap();
         if entry.path().is_file() {
-            std::fs::copy(entry.path(), dir.join(entry.file_name())).unwrap();
+            std::fs::copy(entry.path(), dir.path().join(entry.file_name())).unwrap();
         }
     }
     dir
@@ -61,30 +62,33 @@ fn the_committed_bundles_load() {
 
 #[test]
 fn a_missing_graph_is_named() {
-    let dir = copy_of("act_tiny", "missing");
+    let tmp = copy_of("act_tiny", "missing");
+    let dir = tmp.path();
     std::fs::remove_file(dir.join("act.onnx")).unwrap();
-    let e = refused(&dir);
+    let e = refused(dir);
     assert!(e.contains("act.onnx: cannot read"), "{e}");
 }
 
 #[test]
 fn a_corrupt_graph_is_named() {
-    let dir = copy_of("act_tiny", "corrupt");
+    let tmp = copy_of("act_tiny", "corrupt");
+    let dir = tmp.path();
     let bytes = std::fs::read(dir.join("act.onnx")).unwrap();
     std::fs::write(dir.join("act.onnx"), &bytes[..bytes.len() / 3]).unwrap();
-    let e = refused(&dir);
+    let e = refused(dir);
     assert!(e.contains("act.onnx: ONNX Runtime:"), "{e}");
 }
 
 #[test]
 fn an_unsupported_opset_is_named() {
-    let dir = copy_of("act_tiny", "opset");
+    let tmp = copy_of("act_tiny", "opset");
+    let dir = tmp.path();
     std::fs::copy(
         Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/opset99.onnx"),
         dir.join("act.onnx"),
     )
     .unwrap();
-    let e = refused(&dir);
+    let e = refused(dir);
     assert!(
         e.contains("act.onnx: ONNX Runtime:") && e.contains("opset"),
         "{e}"
@@ -94,35 +98,38 @@ fn an_unsupported_opset_is_named() {
 #[test]
 fn a_graph_that_does_not_match_the_manifest_is_named() {
     // The manifest says three cameras; the graph takes four.
-    let dir = copy_of("act_tiny", "cameras");
+    let tmp = copy_of("act_tiny", "cameras");
+    let dir = tmp.path();
     let text = std::fs::read_to_string(dir.join("manifest.toml")).unwrap();
     let last = text.rfind("[[cameras]]").unwrap();
     let end = last + text[last..].find("\n\n").unwrap() + 2;
     let text = format!("{}{}", &text[..last], &text[end..]);
     std::fs::write(dir.join("manifest.toml"), text).unwrap();
     edit_manifest(
-        &dir,
+        dir,
         "shape = [1, 4, 3, 224, 224]",
         "shape = [1, 3, 3, 224, 224]",
     );
-    let e = refused(&dir);
+    let e = refused(dir);
     assert!(
         e.contains("act.onnx: field `graph inputs `images` shape`: expected [1, 3, 3, 224, 224] (as the manifest says), found [1, 4, 3, 224, 224]"),
         "{e}"
     );
 
     // Another network's graph in its place: inputs and outputs are not what ACT's are.
-    let dir = copy_of("act_tiny", "swapped");
+    let tmp = copy_of("act_tiny", "swapped");
+    let dir = tmp.path();
     std::fs::copy(bundles().join("dp_tiny/encoder.onnx"), dir.join("act.onnx")).unwrap();
-    let e = refused(&dir);
+    let e = refused(dir);
     assert!(e.contains("act.onnx: field `graph"), "{e}");
 }
 
 #[test]
 fn nan_statistics_are_named() {
-    let dir = copy_of("act_tiny", "nan-stats");
-    edit_manifest(&dir, "std = [0.012", "std = [nan");
-    let e = refused(&dir);
+    let tmp = copy_of("act_tiny", "nan-stats");
+    let dir = tmp.path();
+    edit_manifest(dir, "std = [0.012", "std = [nan");
+    let e = refused(dir);
     assert!(
         e.contains("manifest.toml: field `stats.std[0]`: expected a finite number, found NaN"),
         "{e}"
@@ -173,18 +180,19 @@ fn an_absent_execution_provider_is_named() {
 
 #[test]
 fn a_bundle_names_the_engine_it_was_made_for() {
-    let dir = copy_of("act_tiny", "runtime");
+    let tmp = copy_of("act_tiny", "runtime");
+    let dir = tmp.path();
     let path = dir.join("manifest.toml");
     let text = std::fs::read_to_string(&path).unwrap();
     std::fs::write(&path, format!("{text}\n[runtime]\nprovider = \"cuda\"\n")).unwrap();
     // The bundle's provider is used: CUDA, which the CPU wheel refuses by name.
-    let e = refused(&dir);
+    let e = refused(dir);
     assert!(e.contains("execution provider cuda"), "{e}");
     // Unless the console overrides it.
     let options = RuntimeOptions {
         bundle_provider: false,
         ..RuntimeOptions::default()
     };
-    let b = PolicyBundle::load(&dir, &options).unwrap();
+    let b = PolicyBundle::load(dir, &options).unwrap();
     assert_eq!(b.provider(), srt_policy::runtime::Provider::Cpu);
 }
