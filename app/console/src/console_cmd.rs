@@ -387,16 +387,13 @@ fn headless(
     // The gate's own record of its states: sampling every 20 ms misses a state that lasts a
     // tick (a chunk that faults within 10 ms of Running). Its events reach the log's
     // thread through a channel, so wait for the final state to arrive there.
-    let waited = Instant::now();
-    loop {
+    let logged = wait_for(Duration::from_millis(500), || {
         let logged = logged_states(log);
-        if logged.last() == Some(&s.gate.state) || waited.elapsed() > Duration::from_millis(500) {
-            if logged.len() > 1 {
-                states = logged;
-            }
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(10));
+        (logged.last() == Some(&s.gate.state)).then_some(logged)
+    })
+    .unwrap_or_else(|| logged_states(log));
+    if logged.len() > 1 {
+        states = logged;
     }
     reached_running |= states.contains(&GateState::Running);
     let status = pipeline.inference.status();

@@ -682,10 +682,11 @@ fn act(threads: usize, rounds: usize) {
             .into_iter()
             .filter_map(|k| ratio_of(k).map(|r| (k, r)))
             .collect();
-        let (best_name, peers_best) = peers.iter().copied().fold(
-            ("none", f64::INFINITY),
-            |a, b| if b.1 < a.1 { b } else { a },
-        );
+        let (best_name, peers_best) = peers
+            .iter()
+            .copied()
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .unwrap_or(("none", f64::INFINITY));
         let f = &child_report["fastest"];
         let h = &child_report["heldout"];
         println!(
