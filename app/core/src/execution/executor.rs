@@ -8,6 +8,41 @@ use super::ensemble::{ArmAverager, DEFAULT_ENSEMBLE_K, ensemble_weight};
 use crate::frames::{ArmId, Bimanual, BimanualTarget};
 use crate::time::Timestamp;
 
+/// Which policy made a chunk: a hash of the bundle's content (or of the scripted expert's
+/// settings). The gate executes only chunks of the policy it armed, so a chunk from a policy
+/// being replaced can never run under the new one's name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct PolicyId(pub u64);
+
+impl PolicyId {
+    /// The FNV-1a 64-bit hash of `parts`, in order (each part's length is hashed too, so
+    /// `["ab", "c"]` and `["a", "bc"]` differ).
+    pub fn of(parts: &[&[u8]]) -> PolicyId {
+        const OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+        const PRIME: u64 = 0x0000_0100_0000_01b3;
+        let mut h = OFFSET;
+        let mut eat = |b: u8| {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(PRIME);
+        };
+        for part in parts {
+            for b in (part.len() as u64).to_le_bytes() {
+                eat(b);
+            }
+            for &b in *part {
+                eat(b);
+            }
+        }
+        PolicyId(h)
+    }
+}
+
+impl std::fmt::Display for PolicyId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:016x}", self.0)
+    }
+}
+
 /// How overlapping chunks become one target stream.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "mode", rename_all = "snake_case")]
@@ -39,8 +74,14 @@ pub struct TimedChunk {
     pub targets: Arc<[BimanualTarget]>,
     /// Capture time of the frames the policy saw (the chunk's time origin).
     pub observed_at: Timestamp,
-    /// When the anchor pose used to decode the chunk was measured.
-    pub anchor_measured_at: Timestamp,
+    /// When each arm's anchor pose (the one its part of the chunk was decoded against) was
+    /// measured: each arm publishes on its own, so each has its own time.
+    pub anchor_measured_at: Bimanual<Timestamp>,
+    /// How far apart the frames of the query were captured: newest capture minus oldest,
+    /// seconds (0 for a policy that reads one snapshot).
+    pub frames_span_s: f64,
+    /// The policy that made it.
+    pub policy: PolicyId,
     /// When inference finished.
     pub inferred_at: Timestamp,
     /// Policy step period, seconds.
@@ -97,7 +138,8 @@ pub enum ExecutionError {
     BadMode(&'static str),
 }
 
-/// One servo tick's target and where it came from.
+/// One servo tick's target and where it came from. Every figure covers EVERY contributing
+/// chunk (with ensembling the oldest weighs most), so the gate can check each of them.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ExecutedTarget {
     /// The target to send (ensembled and/or interpolated).
@@ -106,8 +148,12 @@ pub struct ExecutedTarget {
     pub newest_observed_at: Timestamp,
     /// Observation time of the oldest chunk that contributed.
     pub oldest_observed_at: Timestamp,
-    /// Anchor measurement time of the newest contributing chunk.
-    pub newest_anchor_measured_at: Timestamp,
+    /// The largest `|anchor measured − observed|` of any contributing chunk and arm, seconds.
+    pub max_anchor_skew_s: f64,
+    /// The largest frame span (newest capture − oldest) of any contributing chunk, seconds.
+    pub max_frames_span_s: f64,
+    /// The policy every contributing chunk came from, or `None` if they disagree.
+    pub policy: Option<PolicyId>,
     /// Inference finish time of the newest contributing chunk.
     pub newest_inferred_at: Timestamp,
     /// Sequence number of the newest contributing chunk.
@@ -132,13 +178,63 @@ pub struct ChunkExecutor {
     /// Origin of the ensembling grid: the first chunk's observation time since the last reset.
     /// Fixed until the next reset so step indices never shift under a running ensemble.
     epoch: Option<Timestamp>,
+    /// Chunks observed longer ago than this never contribute (the gate's chunk age limit),
+    /// seconds; `None`: no limit.
+    max_age_s: Option<f64>,
 }
 
+/// What the contributing chunks were made under, accumulated over every one of them.
 #[derive(Clone, Copy)]
 struct Provenance {
     newest: usize,
-    oldest: usize,
+    oldest_observed_at: Timestamp,
+    max_anchor_skew_s: f64,
+    max_frames_span_s: f64,
+    policy: Option<PolicyId>,
     count: usize,
+}
+
+impl Provenance {
+    fn of(index: usize, chunk: &TimedChunk) -> Provenance {
+        Provenance {
+            newest: index,
+            oldest_observed_at: chunk.observed_at,
+            max_anchor_skew_s: anchor_skew_s(chunk),
+            max_frames_span_s: chunk.frames_span_s,
+            policy: Some(chunk.policy),
+            count: 1,
+        }
+    }
+
+    /// Both sets of contributors; `other`'s newest is the newest when it is later.
+    fn union(self, other: Provenance, chunks: &VecDeque<TimedChunk>) -> Provenance {
+        let newest = if chunks[other.newest].observed_at >= chunks[self.newest].observed_at {
+            other.newest
+        } else {
+            self.newest
+        };
+        Provenance {
+            newest,
+            oldest_observed_at: self.oldest_observed_at.min(other.oldest_observed_at),
+            max_anchor_skew_s: self.max_anchor_skew_s.max(other.max_anchor_skew_s),
+            max_frames_span_s: self.max_frames_span_s.max(other.max_frames_span_s),
+            policy: if self.policy == other.policy {
+                self.policy
+            } else {
+                None
+            },
+            count: self.count.max(other.count),
+        }
+    }
+}
+
+/// The larger of the chunk's two arms' `|anchor measured − observed|`, seconds.
+fn anchor_skew_s(chunk: &TimedChunk) -> f64 {
+    chunk
+        .anchor_measured_at
+        .iter()
+        .map(|(_, t)| t.seconds_since(chunk.observed_at).abs())
+        .fold(0.0, f64::max)
 }
 
 impl ChunkExecutor {
@@ -162,7 +258,20 @@ impl ChunkExecutor {
             chunks: VecDeque::new(),
             observed_floor: Timestamp::ZERO,
             epoch: None,
+            max_age_s: None,
         })
+    }
+
+    /// Chunks observed longer ago than `max_age_s` are left out of every target from now on
+    /// (set it to the gate's chunk age limit: an ensemble must not lean on a chunk the gate
+    /// would refuse). Not finite or not positive: no limit.
+    pub fn set_max_age_s(&mut self, max_age_s: f64) {
+        self.max_age_s = (max_age_s.is_finite() && max_age_s > 0.0).then_some(max_age_s);
+    }
+
+    fn expired(&self, chunk: &TimedChunk, now: Timestamp) -> bool {
+        self.max_age_s
+            .is_some_and(|limit| now.seconds_since(chunk.observed_at) > limit)
     }
 
     /// The mode in use.
@@ -271,8 +380,10 @@ impl ChunkExecutor {
         ExecutedTarget {
             target,
             newest_observed_at: newest.observed_at,
-            oldest_observed_at: self.chunks[p.oldest].observed_at,
-            newest_anchor_measured_at: newest.anchor_measured_at,
+            oldest_observed_at: p.oldest_observed_at,
+            max_anchor_skew_s: p.max_anchor_skew_s,
+            max_frames_span_s: p.max_frames_span_s,
+            policy: p.policy,
             newest_inferred_at: newest.inferred_at,
             newest_sequence: newest.sequence,
             contributing_chunks: p.count,
@@ -280,25 +391,22 @@ impl ChunkExecutor {
     }
 
     fn receding_at(&mut self, now: Timestamp, execute_steps: usize) -> Option<ExecutedTarget> {
-        // Hand over to the pending chunk once the executing one has run its n steps.
+        // Hand over to the pending chunk once the executing one has run its n steps, or
+        // has grown too old to execute.
         if self.chunks.len() >= 2 {
             let current = &self.chunks[0];
             let executed_steps = now.seconds_since(current.observed_at) / current.step_s;
-            if executed_steps >= execute_steps as f64 - 1e-9 {
+            if executed_steps >= execute_steps as f64 - 1e-9 || self.expired(current, now) {
                 self.chunks.pop_front();
             }
         }
         let chunk = self.chunks.front()?;
+        if self.expired(chunk, now) {
+            return None;
+        }
         let u = now.seconds_since(chunk.observed_at) / chunk.step_s;
         let target = sample_chunk(&chunk.targets, u)?;
-        Some(self.executed(
-            target,
-            Provenance {
-                newest: 0,
-                oldest: 0,
-                count: 1,
-            },
-        ))
+        Some(self.executed(target, Provenance::of(0, chunk)))
     }
 
     fn ensembled_at(&mut self, now: Timestamp, k: f64) -> Option<ExecutedTarget> {
@@ -311,21 +419,26 @@ impl ChunkExecutor {
         let u = u.max(0.0);
         let s0 = u.floor() as i64;
         let alpha = u - s0 as f64;
-        // A chunk whose last step is before s0 can never contribute again.
+        // A chunk whose last step is before s0 can never contribute again, nor can one
+        // older than the age limit (chunks are held in observation order).
         while let Some(front) = self.chunks.front() {
             let start = self.grid_step(front, epoch, step_s);
-            if start + front.targets.len() as i64 - 1 < s0 && self.chunks.len() > 1 {
+            let ended = start + front.targets.len() as i64 - 1 < s0;
+            if (ended || self.expired(front, now)) && self.chunks.len() > 1 {
                 self.chunks.pop_front();
             } else {
                 break;
             }
         }
-        let (first, first_prov) = self.ensemble_step(s0, epoch, step_s, k)?;
-        let target = match self.ensemble_step(s0 + 1, epoch, step_s, k) {
-            Some((second, _)) if alpha > 0.0 => first.interpolate(&second, alpha),
-            _ => first,
+        let (first, first_prov) = self.ensemble_step(s0, epoch, step_s, k, now)?;
+        let (target, prov) = match self.ensemble_step(s0 + 1, epoch, step_s, k, now) {
+            Some((second, second_prov)) if alpha > 0.0 => (
+                first.interpolate(&second, alpha),
+                first_prov.union(second_prov, &self.chunks),
+            ),
+            _ => (first, first_prov),
         };
-        Some(self.executed(target, first_prov))
+        Some(self.executed(target, prov))
     }
 
     fn grid_step(&self, chunk: &TimedChunk, epoch: Timestamp, step_s: f64) -> i64 {
@@ -339,13 +452,14 @@ impl ChunkExecutor {
         epoch: Timestamp,
         step_s: f64,
         k: f64,
+        now: Timestamp,
     ) -> Option<(BimanualTarget, Provenance)> {
         let mut averagers = Bimanual::<ArmAverager>::default();
         let mut prov: Option<Provenance> = None;
         let mut i = 0usize;
         for (index, chunk) in self.chunks.iter().enumerate() {
             let j = s - self.grid_step(chunk, epoch, step_s);
-            if j < 0 || j >= chunk.targets.len() as i64 {
+            if j < 0 || j >= chunk.targets.len() as i64 || self.expired(chunk, now) {
                 continue;
             }
             let prediction = &chunk.targets[j as usize];
@@ -354,16 +468,12 @@ impl ChunkExecutor {
             for arm in ArmId::ALL {
                 averagers.get_mut(arm).add(prediction.get(arm), w);
             }
+            let this = Provenance::of(index, chunk);
             prov = Some(match prov {
-                None => Provenance {
-                    newest: index,
-                    oldest: index,
-                    count: 1,
-                },
+                None => this,
                 Some(p) => Provenance {
-                    newest: index,
-                    oldest: p.oldest,
                     count: p.count + 1,
+                    ..p.union(this, &self.chunks)
                 },
             });
         }
@@ -416,7 +526,9 @@ mod tests {
         TimedChunk {
             targets: xs.iter().map(|&x| both(x)).collect(),
             observed_at: t,
-            anchor_measured_at: t,
+            anchor_measured_at: Bimanual::new(t, t),
+            frames_span_s: 0.0,
+            policy: PolicyId(7),
             inferred_at: t.add_secs_f64(0.01),
             step_s,
             sequence: seq,
@@ -551,6 +663,57 @@ mod tests {
         assert!(ChunkExecutor::new(ExecutionMode::RecedingHorizon { execute_steps: 0 }).is_err());
         assert!(ChunkExecutor::new(ExecutionMode::TemporalEnsembling { k: -1.0 }).is_err());
         assert!(ChunkExecutor::new(ExecutionMode::TemporalEnsembling { k: f64::NAN }).is_err());
+    }
+
+    /// Defect 3 of the safety review: every contributor counts, and chunks over the age
+    /// limit leave the ensemble instead of weighing most in it.
+    #[test]
+    fn contributors_older_than_the_age_limit_leave_the_ensemble() {
+        let mut ex = ChunkExecutor::new(ExecutionMode::TemporalEnsembling { k: 0.0 }).unwrap();
+        ex.set_max_age_s(0.25);
+        // Chunk q predicts x = q (a policy that changes its mind every query).
+        for q in 0..6u64 {
+            ex.push(chunk(q, q as f64 * 0.1, 0.1, &[q as f64; 20])).unwrap();
+        }
+        // At 0.5 s the chunks observed at 0.0, 0.1 and 0.2 are older than 0.25 s.
+        let t = ex.target_at(at(0.5)).unwrap();
+        assert_eq!(t.contributing_chunks, 3);
+        assert_eq!(t.oldest_observed_at, at(0.3));
+        assert!((x_of(&t) - 4.0).abs() < 1e-12, "{}", x_of(&t));
+        assert_eq!(t.policy, Some(PolicyId(7)));
+        // Without the limit the oldest chunks are averaged in.
+        let mut ex = ChunkExecutor::new(ExecutionMode::TemporalEnsembling { k: 0.0 }).unwrap();
+        for q in 0..6u64 {
+            ex.push(chunk(q, q as f64 * 0.1, 0.1, &[q as f64; 20])).unwrap();
+        }
+        assert_eq!(ex.target_at(at(0.5)).unwrap().oldest_observed_at, at(0.0));
+    }
+
+    #[test]
+    fn provenance_covers_every_contributor() {
+        let mut ex = ChunkExecutor::new(ExecutionMode::TemporalEnsembling { k: 0.0 }).unwrap();
+        let mut old = chunk(0, 1.0, 0.1, &[0.0; 20]);
+        old.anchor_measured_at = Bimanual::new(at(1.0), at(0.97));
+        old.frames_span_s = 0.04;
+        ex.push(old).unwrap();
+        let mut new = chunk(1, 1.1, 0.1, &[0.0; 20]);
+        new.policy = PolicyId(8);
+        ex.push(new).unwrap();
+        let t = ex.target_at(at(1.15)).unwrap();
+        assert!((t.max_anchor_skew_s - 0.03).abs() < 1e-9);
+        assert!((t.max_frames_span_s - 0.04).abs() < 1e-12);
+        assert_eq!(t.policy, None, "contributors of two policies");
+        assert_eq!(t.newest_sequence, 1);
+    }
+
+    #[test]
+    fn receding_horizon_does_not_execute_an_expired_chunk() {
+        let mut ex =
+            ChunkExecutor::new(ExecutionMode::RecedingHorizon { execute_steps: 8 }).unwrap();
+        ex.set_max_age_s(0.5);
+        ex.push(chunk(0, 0.0, 0.1, &[0.0; 20])).unwrap();
+        assert!(ex.target_at(at(0.45)).is_some());
+        assert!(ex.target_at(at(0.55)).is_none());
     }
 
     #[test]

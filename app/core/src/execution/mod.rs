@@ -9,4 +9,6 @@
 pub mod ensemble;
 mod executor;
 
-pub use executor::{ChunkExecutor, ExecutedTarget, ExecutionError, ExecutionMode, TimedChunk};
+pub use executor::{
+    ChunkExecutor, ExecutedTarget, ExecutionError, ExecutionMode, PolicyId, TimedChunk,
+};

@@ -75,23 +75,32 @@ impl Workspace {
     }
 }
 
-/// Every limit the gate enforces.
+/// Every limit the gate enforces. `SAFETY.md` at the project root lists each with the test
+/// that checks it. A TOML table may give any subset; the rest take their defaults.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct SafetyConfig {
-    /// Nominal control period, seconds (the per-step limits are per period).
+    /// Nominal control period, seconds: at most one motion command is streamed per period,
+    /// whatever arrives in between.
     pub control_period_s: f64,
     /// A deadman "held" sample counts only this long.
     pub deadman_timeout_s: f64,
     /// Which sources count as the deadman. Every one of them must be freshly held: any
     /// configured source released means released (`shared/spec/safety.md`).
     pub deadman_sources: Vec<DeadmanSource>,
-    /// Largest translation between consecutive commands, metres per control period.
+    /// Largest translation between two consecutive commands, metres, however long apart.
     pub max_step_translation_m: f64,
-    /// Largest rotation between consecutive commands, radians per control period.
+    /// Largest rotation between two consecutive commands, radians, however long apart.
     pub max_step_rotation_rad: f64,
-    /// Largest jaw change between consecutive commands, radians per control period.
+    /// Largest jaw change between two consecutive commands, radians, however long apart.
     pub max_step_jaw_rad: f64,
+    /// Tool-tip speed limit, metres per second: a command may move at most this times the
+    /// time since the last command sent (and never more than `max_step_translation_m`).
+    pub max_speed_translation_m_per_s: f64,
+    /// Tool angular speed limit, radians per second (same rule).
+    pub max_speed_rotation_rad_per_s: f64,
+    /// Jaw speed limit, radians per second (same rule).
+    pub max_speed_jaw_rad_per_s: f64,
     /// A target farther than this from the measured tool position is a fault, metres.
     pub max_deviation_translation_m: f64,
     /// A target rotated more than this from the measured tool is a fault, radians.
@@ -104,10 +113,20 @@ pub struct SafetyConfig {
     pub max_frame_age_s: f64,
     /// The anchor pose must be measured within this of the frames' capture, seconds.
     pub max_anchor_skew_s: f64,
+    /// The frames of one query must be captured within this of each other, seconds.
+    pub max_frame_skew_s: f64,
     /// No chunk whose observation is older than this is executed, seconds.
     pub max_chunk_age_s: f64,
-    /// Robot state updates must be newer than this, seconds.
+    /// Robot state updates, and each arm's own measurement, must be newer than this, seconds.
     pub max_state_age_s: f64,
+    /// Teleoperation goals older than this move nothing (the clutch is a heartbeat too),
+    /// seconds.
+    pub teleop_timeout_s: f64,
+    /// After a hold is accepted, the arms have this long to stop, seconds.
+    pub hold_settle_s: f64,
+    /// Once settled, a holding arm whose measured tool moves farther than this is a fault
+    /// ("did not hold"), metres.
+    pub hold_drift_m: f64,
 }
 
 impl Default for SafetyConfig {
@@ -120,6 +139,9 @@ impl Default for SafetyConfig {
             max_step_translation_m: 0.001,
             max_step_rotation_rad: 0.02,
             max_step_jaw_rad: 0.05,
+            max_speed_translation_m_per_s: 0.1,
+            max_speed_rotation_rad_per_s: 2.0,
+            max_speed_jaw_rad_per_s: 5.0,
             max_deviation_translation_m: 0.01,
             max_deviation_rotation_rad: 0.35,
             workspace: Workspace::Box {
@@ -129,10 +151,26 @@ impl Default for SafetyConfig {
             jaw_range_rad: [-0.698, 1.396],
             max_frame_age_s: 0.2,
             max_anchor_skew_s: 0.02,
+            // Four cameras at 30 fps: one frame period, plus a margin for capture jitter.
+            max_frame_skew_s: 0.05,
             max_chunk_age_s: 0.5,
             max_state_age_s: 0.1,
+            teleop_timeout_s: 0.1,
+            hold_settle_s: 0.25,
+            hold_drift_m: 0.002,
         }
     }
+}
+
+/// What one command may change, given the time since the last one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepAllowance {
+    /// Metres.
+    pub translation_m: f64,
+    /// Radians.
+    pub rotation_rad: f64,
+    /// Radians.
+    pub jaw_rad: f64,
 }
 
 /// A limit that makes no sense.
@@ -148,14 +186,21 @@ pub struct ConfigError {
 }
 
 impl SafetyConfig {
-    /// Speed limit implied by the per-step translation limit, metres per second.
-    pub fn max_speed_m_per_s(&self) -> f64 {
-        self.max_step_translation_m / self.control_period_s
-    }
-
-    /// Angular speed limit implied by the per-step rotation limit, radians per second.
-    pub fn max_angular_speed_rad_per_s(&self) -> f64 {
-        self.max_step_rotation_rad / self.control_period_s
+    /// The most each quantity may change in one command sent `interval_s` after the last:
+    /// the speed limit times the interval, capped by the per-step limit. Translation metres,
+    /// rotation and jaw radians.
+    pub fn allowed_step(&self, interval_s: f64) -> StepAllowance {
+        let dt = if interval_s.is_finite() {
+            interval_s.max(0.0)
+        } else {
+            0.0
+        };
+        StepAllowance {
+            translation_m: (self.max_speed_translation_m_per_s * dt)
+                .min(self.max_step_translation_m),
+            rotation_rad: (self.max_speed_rotation_rad_per_s * dt).min(self.max_step_rotation_rad),
+            jaw_rad: (self.max_speed_jaw_rad_per_s * dt).min(self.max_step_jaw_rad),
+        }
     }
 
     /// Checks every field.
@@ -167,6 +212,15 @@ impl SafetyConfig {
             ("max_step_rotation_rad", self.max_step_rotation_rad),
             ("max_step_jaw_rad", self.max_step_jaw_rad),
             (
+                "max_speed_translation_m_per_s",
+                self.max_speed_translation_m_per_s,
+            ),
+            (
+                "max_speed_rotation_rad_per_s",
+                self.max_speed_rotation_rad_per_s,
+            ),
+            ("max_speed_jaw_rad_per_s", self.max_speed_jaw_rad_per_s),
+            (
                 "max_deviation_translation_m",
                 self.max_deviation_translation_m,
             ),
@@ -176,8 +230,12 @@ impl SafetyConfig {
             ),
             ("max_frame_age_s", self.max_frame_age_s),
             ("max_anchor_skew_s", self.max_anchor_skew_s),
+            ("max_frame_skew_s", self.max_frame_skew_s),
             ("max_chunk_age_s", self.max_chunk_age_s),
             ("max_state_age_s", self.max_state_age_s),
+            ("teleop_timeout_s", self.teleop_timeout_s),
+            ("hold_settle_s", self.hold_settle_s),
+            ("hold_drift_m", self.hold_drift_m),
         ];
         for (field, value) in positive {
             if !(value.is_finite() && value > 0.0) {
@@ -193,6 +251,13 @@ impl SafetyConfig {
                 field: "deadman_sources",
                 value: "[]".into(),
                 expected: "at least one deadman source",
+            });
+        }
+        if self.deadman_timeout_s < self.control_period_s {
+            return Err(ConfigError {
+                field: "deadman_timeout_s",
+                value: self.deadman_timeout_s.to_string(),
+                expected: "at least one control period (control_period_s), or every tick would see the heartbeat lost",
             });
         }
         let [lo, hi] = self.jaw_range_rad;
@@ -237,11 +302,31 @@ mod tests {
     use super::*;
 
     #[test]
-    fn default_config_is_valid_and_derives_speeds() {
+    fn default_config_is_valid_and_steps_scale_with_time() {
         let c = SafetyConfig::default();
         c.validate().unwrap();
-        assert!((c.max_speed_m_per_s() - 0.1).abs() < 1e-12);
-        assert!((c.max_angular_speed_rad_per_s() - 2.0).abs() < 1e-12);
+        // One period at the default 100 Hz: the old per-tick limits.
+        let a = c.allowed_step(0.01);
+        assert!((a.translation_m - 0.001).abs() < 1e-12);
+        assert!((a.rotation_rad - 0.02).abs() < 1e-12);
+        assert!((a.jaw_rad - 0.05).abs() < 1e-12);
+        // A command 1 ms after the last (a 1 kHz loop, or an early tick) may move a tenth.
+        let a = c.allowed_step(0.001);
+        assert!((a.translation_m - 0.0001).abs() < 1e-12);
+        // A long gap never allows more than one step.
+        let a = c.allowed_step(5.0);
+        assert!((a.translation_m - 0.001).abs() < 1e-12);
+        // Zero or nonsense time allows nothing.
+        assert!(c.allowed_step(0.0).translation_m.abs() < 1e-15);
+        assert!(c.allowed_step(f64::NAN).translation_m.abs() < 1e-15);
+    }
+
+    #[test]
+    fn a_partial_table_takes_the_defaults_for_the_rest() {
+        let c: SafetyConfig = toml::from_str("max_speed_translation_m_per_s = 0.05").unwrap();
+        assert!((c.max_speed_translation_m_per_s - 0.05).abs() < 1e-15);
+        assert!((c.max_step_translation_m - 0.001).abs() < 1e-15);
+        assert!(toml::from_str::<SafetyConfig>("max_speed = 1.0").is_err());
     }
 
     #[test]

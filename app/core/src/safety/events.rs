@@ -4,7 +4,9 @@ use std::fmt;
 
 use serde::{Deserialize, Serialize};
 
+use crate::backend::ArmCommand;
 use crate::camera::CameraId;
+use crate::execution::PolicyId;
 use crate::frames::ArmId;
 use crate::representation::ActionRepresentation;
 use crate::safety::config::DeadmanSource;
@@ -26,18 +28,30 @@ pub enum GateState {
     Holding,
     /// Latched after a hard failure; only an acknowledgement leaves it.
     Fault,
+    /// No policy armed; the operator teleoperates an arm (fresh clutch goals), every step
+    /// through the same checks as a policy's. A stale goal holds and returns to Idle.
+    Teleop,
 }
 
 impl GateState {
     /// Every state, in the order the spec introduces them.
-    pub const ALL: [GateState; 6] = [
+    pub const ALL: [GateState; 7] = [
         GateState::Disconnected,
         GateState::Idle,
         GateState::Armed,
         GateState::Running,
         GateState::Holding,
         GateState::Fault,
+        GateState::Teleop,
     ];
+
+    /// A policy is armed: Armed, Running or Holding.
+    pub const fn policy_engaged(self) -> bool {
+        matches!(
+            self,
+            GateState::Armed | GateState::Running | GateState::Holding
+        )
+    }
 
     /// The banner text.
     pub const fn label(self) -> &'static str {
@@ -48,6 +62,7 @@ impl GateState {
             GateState::Running => "Running",
             GateState::Holding => "Holding",
             GateState::Fault => "Fault",
+            GateState::Teleop => "Teleop",
         }
     }
 }
@@ -63,6 +78,8 @@ impl fmt::Display for GateState {
 pub struct PolicyInfo {
     /// The bundle's or scripted policy's name.
     pub name: String,
+    /// Its identity (a content hash): only chunks carrying it are executed once armed.
+    pub id: PolicyId,
     /// The representation its chunks are decoded with.
     pub representation: ActionRepresentation,
     /// The cameras it reads; each must deliver fresh frames while running.
@@ -81,6 +98,14 @@ pub enum Request {
     AcknowledgeFault,
     /// Stop now: latch a fault and hold.
     EmergencyStop,
+    /// Enable, disable or home one arm: passed to the backend only in Idle or Disconnected.
+    ArmCommand {
+        /// The arm.
+        arm: ArmId,
+        /// [`ArmCommand::Enable`], [`ArmCommand::Disable`] or [`ArmCommand::Home`]; motion
+        /// commands are refused (motion goes through the gate's own checks).
+        command: ArmCommand,
+    },
 }
 
 impl Request {
@@ -91,6 +116,7 @@ impl Request {
             Request::Disarm => "disarm",
             Request::AcknowledgeFault => "acknowledge",
             Request::EmergencyStop => "emergency stop",
+            Request::ArmCommand { command, .. } => command.name(),
         }
     }
 }
@@ -122,6 +148,11 @@ pub enum HoldReason {
     AnchorSkew {
         /// `|anchor time − capture time|`, seconds.
         skew_s: f64,
+    },
+    /// The frames one query saw were captured too far apart.
+    FrameSkew {
+        /// Newest capture minus oldest, seconds.
+        span_s: f64,
     },
     /// A target left the workspace.
     Workspace {
@@ -164,6 +195,11 @@ impl fmt::Display for HoldReason {
                 "chunk anchor pose measured {:.0} ms away from its frames",
                 skew_s * 1e3
             ),
+            HoldReason::FrameSkew { span_s } => write!(
+                f,
+                "the policy's frames were captured {:.0} ms apart",
+                span_s * 1e3
+            ),
             HoldReason::Workspace { arm, position_m } => write!(
                 f,
                 "{arm} target ({:.1}, {:.1}, {:.1}) mm is outside the workspace",
@@ -196,6 +232,20 @@ pub enum FaultReason {
         /// Age of the newest state, seconds (`None`: none at all).
         age_s: Option<f64>,
     },
+    /// One arm's own measurement stopped arriving (each arm publishes on its own).
+    ArmStateStale {
+        /// The arm.
+        arm: ArmId,
+        /// Age of its newest measurement, seconds.
+        age_s: f64,
+    },
+    /// A hold was sent but the arm did not stop, or the backend kept refusing the hold.
+    DidNotHold {
+        /// The arm.
+        arm: ArmId,
+        /// What was seen.
+        detail: String,
+    },
     /// An arm is not enabled, not homed, busy, or reports an error.
     ArmNotReady {
         /// The arm.
@@ -217,7 +267,8 @@ pub enum FaultReason {
         /// Rotation from the measured tool, radians.
         rotation_rad: f64,
     },
-    /// A change between consecutive commands above its per-step limit.
+    /// A change between consecutive commands above what the speed and step limits allow
+    /// for the time between them.
     StepTooLarge {
         /// The arm.
         arm: ArmId,
@@ -225,8 +276,10 @@ pub enum FaultReason {
         quantity: StepQuantity,
         /// The change (metres or radians).
         value: f64,
-        /// The limit (same unit).
+        /// What was allowed (same unit).
         limit: f64,
+        /// The time since the last command sent, seconds.
+        interval_s: f64,
     },
     /// The policy produced output that could not be used (NaN, bad rotation, …).
     PolicyOutputInvalid {
@@ -248,6 +301,12 @@ impl fmt::Display for FaultReason {
                 )
             }
             FaultReason::BackendStale { age_s: None } => write!(f, "no robot state received"),
+            FaultReason::ArmStateStale { arm, age_s } => write!(
+                f,
+                "{arm}'s measurement is {:.0} ms old: its topic stalled?",
+                age_s * 1e3
+            ),
+            FaultReason::DidNotHold { arm, detail } => write!(f, "{arm} did not hold: {detail}"),
             FaultReason::ArmNotReady { arm, detail } => write!(f, "{arm} not ready: {detail}"),
             FaultReason::NonFiniteTarget { arm } => {
                 write!(f, "policy target for {arm} is not finite (NaN or infinity)")
@@ -267,25 +326,28 @@ impl fmt::Display for FaultReason {
                 quantity,
                 value,
                 limit,
-            } => match quantity {
-                StepQuantity::Translation => write!(
-                    f,
-                    "{arm} step of {:.2} mm exceeds the {:.2} mm per-tick limit",
-                    value * 1e3,
-                    limit * 1e3
-                ),
-                StepQuantity::Rotation => write!(
-                    f,
-                    "{arm} rotation step of {:.2}° exceeds the {:.2}° per-tick limit",
-                    value.to_degrees(),
-                    limit.to_degrees()
-                ),
-                StepQuantity::Jaw => write!(
-                    f,
-                    "{arm} jaw step of {:.3} rad exceeds the {:.3} rad per-tick limit",
-                    value, limit
-                ),
-            },
+                interval_s,
+            } => {
+                let ms = interval_s * 1e3;
+                match quantity {
+                    StepQuantity::Translation => write!(
+                        f,
+                        "{arm} moved {:.2} mm in {ms:.1} ms; the speed and step limits allow {:.2} mm",
+                        value * 1e3,
+                        limit * 1e3
+                    ),
+                    StepQuantity::Rotation => write!(
+                        f,
+                        "{arm} rotated {:.2}° in {ms:.1} ms; the limits allow {:.2}°",
+                        value.to_degrees(),
+                        limit.to_degrees()
+                    ),
+                    StepQuantity::Jaw => write!(
+                        f,
+                        "{arm} jaw moved {value:.3} rad in {ms:.1} ms; the limits allow {limit:.3} rad"
+                    ),
+                }
+            }
             FaultReason::PolicyOutputInvalid { detail } => {
                 write!(f, "policy output invalid: {detail}")
             }
@@ -309,6 +371,8 @@ pub enum EventKind {
     Armed {
         /// Its name.
         policy: String,
+        /// Its identity.
+        id: PolicyId,
         /// Its representation.
         representation: ActionRepresentation,
     },
@@ -349,6 +413,48 @@ pub enum EventKind {
         /// Why.
         reason: String,
     },
+    /// Samples from a deadman source that is not configured arrived; they are ignored
+    /// (logged once per source).
+    DeadmanSourceIgnored {
+        /// The source.
+        source: DeadmanSource,
+    },
+    /// A source's heartbeat was lost while held: it counts as held again only after the
+    /// operator releases it and presses again.
+    DeadmanAwaitingRelease {
+        /// The source.
+        source: DeadmanSource,
+    },
+    /// The backend refused a hold; it is sent again every tick until accepted.
+    HoldRetried {
+        /// How many times it has been refused.
+        attempts: u32,
+    },
+    /// A holding arm moved after settling (logged in Fault, where it cannot fault again).
+    HoldDrift {
+        /// The arm.
+        arm: ArmId,
+        /// How far it moved, metres.
+        moved_m: f64,
+    },
+    /// Teleoperation began (from Idle).
+    TeleopStarted,
+    /// Teleoperation ended: its goals went stale; the arms hold.
+    TeleopStopped,
+    /// A chunk that may not run was left out (another policy's, for example).
+    ChunkIgnored {
+        /// Why.
+        reason: String,
+    },
+    /// An arm command was passed to the backend.
+    ArmCommandSent {
+        /// The arm.
+        arm: ArmId,
+        /// The command's name.
+        command: String,
+    },
+    /// The control loop stopped (a task switch or shutdown); the arms were told to hold.
+    Stopped,
     /// A target was clipped to a limit (logged when clipping starts).
     LimitHit {
         /// The arm.
@@ -378,8 +484,9 @@ impl fmt::Display for SafetyEvent {
             EventKind::StateChanged { from, to } => write!(f, "state {from} → {to}"),
             EventKind::Armed {
                 policy,
+                id,
                 representation,
-            } => write!(f, "armed policy `{policy}` ({representation})"),
+            } => write!(f, "armed policy `{policy}` [{id}] ({representation})"),
             EventKind::ArmRefused { reason } => write!(f, "arm refused: {reason}"),
             EventKind::Disarmed => write!(f, "disarmed"),
             EventKind::DeadmanPressed => write!(f, "deadman pressed"),
@@ -398,6 +505,29 @@ impl fmt::Display for SafetyEvent {
             EventKind::RequestIgnored { request, reason } => {
                 write!(f, "request `{request}` ignored: {reason}")
             }
+            EventKind::DeadmanSourceIgnored { source } => write!(
+                f,
+                "deadman samples from {} ignored: not a configured source",
+                source.label()
+            ),
+            EventKind::DeadmanAwaitingRelease { source } => write!(
+                f,
+                "{} heartbeat lost: release it and press again to resume",
+                source.label()
+            ),
+            EventKind::HoldRetried { attempts } => {
+                write!(f, "hold refused by the backend ({attempts}×); retrying")
+            }
+            EventKind::HoldDrift { arm, moved_m } => write!(
+                f,
+                "{arm} moved {:.1} mm while holding",
+                moved_m * 1e3
+            ),
+            EventKind::TeleopStarted => write!(f, "teleoperation started"),
+            EventKind::TeleopStopped => write!(f, "teleoperation stopped; holding"),
+            EventKind::ChunkIgnored { reason } => write!(f, "chunk ignored: {reason}"),
+            EventKind::ArmCommandSent { arm, command } => write!(f, "{arm}: {command} sent"),
+            EventKind::Stopped => write!(f, "control loop stopped; arms told to hold"),
             EventKind::LimitHit {
                 arm,
                 limit,

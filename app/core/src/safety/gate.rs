@@ -1,11 +1,16 @@
 //! The safety gate: a pure state machine the control loop drives once per tick.
 //!
-//! It owns the supervised-autonomy state and decides, every tick, whether a policy target
-//! may reach the robot. It reads no clock, spawns nothing and blocks on nothing: time, robot
-//! state, deadman samples, frame times, the candidate target and the operator's requests all
-//! arrive in [`TickInput`]; the decision leaves in [`TickOutput`].
+//! It owns the supervised-autonomy state and decides, every tick, whether a target (a
+//! policy's or the operator's teleoperation) may reach the robot, and which arm commands may
+//! pass. It reads no clock, spawns nothing, blocks on nothing and allocates nothing in a
+//! steady Running tick: time, robot state, deadman samples, frame times, the candidate
+//! target, teleoperation goals and the operator's requests all arrive in [`TickInput`]; the
+//! decision leaves in [`TickOutput`] and [`SafetyGate::approved_commands`]. `SAFETY.md` at
+//! the project root states every rule and names its test.
 
-use crate::backend::RobotState;
+use nalgebra::Vector3;
+
+use crate::backend::{ArmCommand, RobotCommand, RobotState};
 use crate::camera::CameraId;
 use crate::execution::ExecutedTarget;
 use crate::frames::{
@@ -16,11 +21,16 @@ use crate::safety::config::{ConfigError, DeadmanSource, SafetyConfig};
 use crate::safety::events::{
     EventKind, FaultReason, GateState, HoldReason, PolicyInfo, Request, SafetyEvent, StepQuantity,
 };
+use crate::safety::motion::limit_step;
 use crate::time::Timestamp;
 
 /// Samples stamped this far in the future are accepted (clock granularity between threads);
 /// anything later is treated as not fresh.
 const FUTURE_TOLERANCE_S: f64 = 0.002;
+
+/// A scheduled tick closer than this fraction of a period to the last command sent streams
+/// nothing (a loop ticking too fast must not stream faster than the control rate).
+const MIN_INTERVAL_FRACTION: f64 = 0.5;
 
 /// One reading of one deadman source.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -31,6 +41,28 @@ pub struct DeadmanSample {
     pub held: bool,
     /// When it was sampled, on the control loop's clock.
     pub sampled_at: Timestamp,
+}
+
+/// Where teleoperation wants the tools, sampled by the operator's input; the clutch is a
+/// heartbeat, so a goal older than the teleop timeout moves nothing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TeleopGoal {
+    /// PSM1's goal, absolute in the camera frame; `None` leaves the arm alone.
+    pub psm1: Option<ArmTarget>,
+    /// PSM2's goal.
+    pub psm2: Option<ArmTarget>,
+    /// When it was sampled, on the control clock.
+    pub sampled_at: Timestamp,
+}
+
+impl TeleopGoal {
+    /// The goal of `arm`.
+    pub fn get(&self, arm: ArmId) -> Option<ArmTarget> {
+        match arm {
+            ArmId::Psm1 => self.psm1,
+            ArmId::Psm2 => self.psm2,
+        }
+    }
 }
 
 /// Everything the gate needs for one tick.
@@ -50,6 +82,13 @@ pub struct TickInput<'a> {
     pub policy_error: Option<&'a str>,
     /// Operator requests, in the order they were made.
     pub requests: &'a [Request],
+    /// The newest teleoperation goal, if any.
+    pub teleop: Option<&'a TeleopGoal>,
+    /// Whether this is the loop's scheduled tick for this period. A tick run early, on an
+    /// urgent message (a release, a stop), may hold but never streams motion.
+    pub scheduled: bool,
+    /// The backend refused the hold the gate asked for last tick (for either arm).
+    pub hold_refused: bool,
 }
 
 /// What the control loop must send this tick.
@@ -57,10 +96,12 @@ pub struct TickInput<'a> {
 pub enum GateCommand {
     /// Send nothing: the arms keep their last goal.
     None,
-    /// Stream these targets (`servo_cp` + jaw).
+    /// Stream these policy targets (`servo_cp` + jaw) to both arms.
     Servo(BimanualTarget),
+    /// Stream teleoperation targets to the arms that have one.
+    Teleop(Bimanual<Option<ArmTarget>>),
     /// Hold: the measured pose at this tick where known (the backend may send its own
-    /// `hold` instead).
+    /// `hold` instead). Retried every tick until the backend accepts it.
     Hold(Option<BimanualTarget>),
 }
 
@@ -92,9 +133,36 @@ pub struct GateSnapshot {
     pub deadman_held: bool,
     /// Each configured source and whether it is freshly held.
     pub deadman_sources: Vec<(DeadmanSource, bool)>,
+    /// Sources whose heartbeat was lost while held: each must be released and pressed again.
+    pub awaiting_release: Vec<DeadmanSource>,
 }
 
-/// The supervised-autonomy state machine of `shared/spec/safety.md`.
+impl GateSnapshot {
+    fn empty() -> GateSnapshot {
+        GateSnapshot {
+            state: GateState::Disconnected,
+            hold_reason: None,
+            fault: None,
+            policy: None,
+            deadman_held: false,
+            deadman_sources: Vec::new(),
+            awaiting_release: Vec::new(),
+        }
+    }
+}
+
+/// A hold sent and not yet proven: accepted by the backend, then the arms stopped.
+#[derive(Debug, Clone, Copy)]
+struct HoldWatch {
+    sent_at: Timestamp,
+    accepted: bool,
+    refusals: u32,
+    /// Each arm's measured position once the settle time passed.
+    settled_m: Option<Bimanual<Vector3<f64>>>,
+    drift_logged: bool,
+}
+
+/// The supervised-autonomy state machine of `SAFETY.md`.
 #[derive(Debug, Clone)]
 pub struct SafetyGate {
     config: SafetyConfig,
@@ -104,16 +172,31 @@ pub struct SafetyGate {
     policy: Option<PolicyInfo>,
     /// Newest sample per source, indexed like [`DeadmanSource::ALL`].
     deadman_last: [Option<(bool, Timestamp)>; DeadmanSource::ALL.len()],
+    /// Per source: the held sample whose heartbeat was lost; the source counts as held again
+    /// only after a release sampled later than it.
+    awaiting_release: [Option<Timestamp>; DeadmanSource::ALL.len()],
+    /// Per source: samples from it were ignored (not configured) and that was logged.
+    ignored_logged: [bool; DeadmanSource::ALL.len()],
     deadman_held: bool,
     /// A release has been seen since the gate last started holding.
     release_seen: bool,
     /// When the current Running episode began; chunks observed earlier are stale.
     running_since: Option<Timestamp>,
-    /// The last target sent in this Running episode (the step limits' reference).
-    last_sent: Option<BimanualTarget>,
+    /// The last target sent in this Running or Teleop episode (the step limits' reference).
+    last_sent: Option<Bimanual<Option<ArmTarget>>>,
     /// When `last_sent` was sent.
     last_sent_at: Option<Timestamp>,
+    /// A chunk was ignored in this Running episode and that was logged.
+    chunk_ignored_logged: bool,
+    /// Teleop goals were ignored in this state and that was logged.
+    teleop_ignored_logged: bool,
+    /// Per arm: the teleop goal was refused at the workspace boundary and that was logged.
+    teleop_limit_logged: Bimanual<bool>,
     jaw_clipping: Bimanual<bool>,
+    hold: Option<HoldWatch>,
+    /// The last tick's command was a hold.
+    hold_sent_last_tick: bool,
+    approved: Vec<RobotCommand>,
     events: Vec<SafetyEvent>,
 }
 
@@ -122,6 +205,16 @@ fn source_index(source: DeadmanSource) -> usize {
         .iter()
         .position(|s| *s == source)
         .unwrap_or(0)
+}
+
+fn fresh(age_s: f64, limit_s: f64) -> bool {
+    age_s >= -FUTURE_TOLERANCE_S && age_s <= limit_s
+}
+
+/// Why a target may not be sent.
+enum Refusal {
+    Fault(FaultReason),
+    Hold(HoldReason),
 }
 
 impl SafetyGate {
@@ -135,12 +228,20 @@ impl SafetyGate {
             fault: None,
             policy: None,
             deadman_last: [None; DeadmanSource::ALL.len()],
+            awaiting_release: [None; DeadmanSource::ALL.len()],
+            ignored_logged: [false; DeadmanSource::ALL.len()],
             deadman_held: false,
             release_seen: true,
             running_since: None,
             last_sent: None,
             last_sent_at: None,
+            chunk_ignored_logged: false,
+            teleop_ignored_logged: false,
+            teleop_limit_logged: Bimanual::default(),
             jaw_clipping: Bimanual::default(),
+            hold: None,
+            hold_sent_last_tick: false,
+            approved: Vec::with_capacity(8),
             events: Vec::with_capacity(64),
         })
     }
@@ -155,25 +256,51 @@ impl SafetyGate {
         self.state
     }
 
+    /// The armed policy.
+    pub fn policy(&self) -> Option<&PolicyInfo> {
+        self.policy.as_ref()
+    }
+
     /// Takes the events logged since the last call, oldest first.
     pub fn drain_events(&mut self) -> std::vec::Drain<'_, SafetyEvent> {
         self.events.drain(..)
     }
 
+    /// The arm commands (enable, disable, home) this tick approved, for the control loop to
+    /// send; emptied at the start of every tick.
+    pub fn approved_commands(&self) -> &[RobotCommand] {
+        &self.approved
+    }
+
     /// What the UI shows.
     pub fn snapshot(&self, now: Timestamp) -> GateSnapshot {
-        GateSnapshot {
-            state: self.state,
-            hold_reason: self.hold_reason.clone(),
-            fault: self.fault.clone(),
-            policy: self.policy.clone(),
-            deadman_held: self.deadman_held,
-            deadman_sources: self
-                .config
-                .deadman_sources
-                .iter()
-                .map(|s| (*s, self.source_fresh_held(*s, now)))
-                .collect(),
+        let mut snapshot = GateSnapshot::empty();
+        self.write_snapshot(now, &mut snapshot);
+        snapshot
+    }
+
+    /// Writes what the UI shows into `out`, reusing its buffers: no allocation once they
+    /// have grown to size and the policy is unchanged (the control loop publishes every tick).
+    pub fn write_snapshot(&self, now: Timestamp, out: &mut GateSnapshot) {
+        out.state = self.state;
+        if out.hold_reason != self.hold_reason {
+            out.hold_reason.clone_from(&self.hold_reason);
+        }
+        if out.fault != self.fault {
+            out.fault.clone_from(&self.fault);
+        }
+        if out.policy != self.policy {
+            out.policy.clone_from(&self.policy);
+        }
+        out.deadman_held = self.deadman_held;
+        out.deadman_sources.clear();
+        out.awaiting_release.clear();
+        for s in &self.config.deadman_sources {
+            out.deadman_sources
+                .push((*s, self.source_fresh_held(*s, now)));
+            if self.awaiting_release[source_index(*s)].is_some() {
+                out.awaiting_release.push(*s);
+            }
         }
     }
 
@@ -185,24 +312,32 @@ impl SafetyGate {
         if self.state != to {
             let from = self.state;
             self.state = to;
+            self.teleop_ignored_logged = false;
             self.log(now, EventKind::StateChanged { from, to });
         }
         if to != GateState::Holding {
             self.hold_reason = None;
         }
-        if to != GateState::Running {
+        if to != GateState::Running && to != GateState::Teleop {
             self.running_since = None;
             self.last_sent = None;
             self.last_sent_at = None;
+            self.chunk_ignored_logged = false;
             self.jaw_clipping = Bimanual::default();
+            self.teleop_limit_logged = Bimanual::default();
         }
     }
 
+    fn configured(&self, source: DeadmanSource) -> bool {
+        self.config.deadman_sources.contains(&source)
+    }
+
     fn source_fresh_held(&self, source: DeadmanSource, now: Timestamp) -> bool {
-        match self.deadman_last[source_index(source)] {
+        let i = source_index(source);
+        match self.deadman_last[i] {
             Some((true, at)) => {
-                let age_s = now.seconds_since(at);
-                age_s >= -FUTURE_TOLERANCE_S && age_s <= self.config.deadman_timeout_s
+                self.awaiting_release[i].is_none()
+                    && fresh(now.seconds_since(at), self.config.deadman_timeout_s)
             }
             _ => false,
         }
@@ -221,12 +356,33 @@ impl SafetyGate {
                 });
         let now = input.now;
         for sample in input.deadman.iter().copied().chain(operator_present) {
+            let i = source_index(sample.source);
+            if !self.configured(sample.source) {
+                // The GUI and the gamepad beat every source they own; only the configured
+                // ones may wake the loop or count.
+                if !self.ignored_logged[i] {
+                    self.ignored_logged[i] = true;
+                    self.log(
+                        now,
+                        EventKind::DeadmanSourceIgnored {
+                            source: sample.source,
+                        },
+                    );
+                }
+                continue;
+            }
             // Refused, not kept: stored, a sample stamped ahead of the clock would count as a
             // fresh press once the clock caught up, hiding any release sent in between.
             if sample.sampled_at.seconds_since(now) > FUTURE_TOLERANCE_S {
                 continue;
             }
-            let slot = &mut self.deadman_last[source_index(sample.source)];
+            // The operator's own release, after the held sample whose heartbeat was lost.
+            if !sample.held
+                && self.awaiting_release[i].is_some_and(|lost_at| sample.sampled_at > lost_at)
+            {
+                self.awaiting_release[i] = None;
+            }
+            let slot = &mut self.deadman_last[i];
             // Newest sample wins, whatever order the channel delivered them in; on a tie,
             // "released" wins.
             let replaces = match *slot {
@@ -237,6 +393,19 @@ impl SafetyGate {
             };
             if replaces {
                 *slot = Some((sample.held, sample.sampled_at));
+            }
+        }
+        // A heartbeat lost while held never comes back by itself: a source whose newest word
+        // is a stale "held" must see a release, then a press.
+        for k in 0..self.config.deadman_sources.len() {
+            let source = self.config.deadman_sources[k];
+            let i = source_index(source);
+            if let Some((true, at)) = self.deadman_last[i]
+                && self.awaiting_release[i].is_none()
+                && now.seconds_since(at) > self.config.deadman_timeout_s
+            {
+                self.awaiting_release[i] = Some(at);
+                self.log(now, EventKind::DeadmanAwaitingRelease { source });
             }
         }
         let held = self
@@ -276,7 +445,17 @@ impl SafetyGate {
 
     fn robot_fresh(&self, input: &TickInput<'_>) -> bool {
         self.state_age_s(input)
-            .is_some_and(|a| a >= -FUTURE_TOLERANCE_S && a <= self.config.max_state_age_s)
+            .is_some_and(|a| fresh(a, self.config.max_state_age_s))
+    }
+
+    /// The first arm whose own measurement is stale (each arm publishes on its own).
+    fn stale_arm(&self, input: &TickInput<'_>) -> Option<FaultReason> {
+        let robot = input.robot?;
+        robot.arms.iter().find_map(|(arm, a)| {
+            let age_s = input.now.seconds_since(a.measured_at);
+            (!fresh(age_s, self.config.max_state_age_s))
+                .then_some(FaultReason::ArmStateStale { arm, age_s })
+        })
     }
 
     /// The first arm problem, in action-vector order.
@@ -302,6 +481,18 @@ impl SafetyGate {
         None
     }
 
+    /// The hard failure of the robot itself, if any: no fresh state, an arm's own
+    /// measurement stale, an arm not ready.
+    fn robot_failure(&self, input: &TickInput<'_>) -> Option<FaultReason> {
+        if !self.robot_fresh(input) {
+            return Some(FaultReason::BackendStale {
+                age_s: self.state_age_s(input),
+            });
+        }
+        self.stale_arm(input)
+            .or_else(|| input.robot.and_then(Self::arm_problem))
+    }
+
     fn measured_target(robot: Option<&RobotState>) -> Option<BimanualTarget> {
         let robot = robot?;
         let t = robot
@@ -309,6 +500,10 @@ impl SafetyGate {
             .as_ref()
             .map(|_, a| ArmTarget::new(a.measured_camera_from_tool, a.measured_jaw_rad));
         t.is_finite().then_some(t)
+    }
+
+    fn hold_command(&self, input: &TickInput<'_>) -> GateCommand {
+        GateCommand::Hold(Self::measured_target(input.robot))
     }
 
     fn enter_fault(&mut self, input: &TickInput<'_>, reason: FaultReason) -> GateCommand {
@@ -320,7 +515,7 @@ impl SafetyGate {
         );
         self.fault = Some(reason);
         self.set_state(input.now, GateState::Fault);
-        GateCommand::Hold(Self::measured_target(input.robot))
+        self.hold_command(input)
     }
 
     fn enter_holding(&mut self, input: &TickInput<'_>, reason: HoldReason) -> GateCommand {
@@ -333,7 +528,7 @@ impl SafetyGate {
         self.hold_reason = Some(reason);
         self.release_seen = !self.deadman_held;
         self.set_state(input.now, GateState::Holding);
-        GateCommand::Hold(Self::measured_target(input.robot))
+        self.hold_command(input)
     }
 
     fn handle_request(
@@ -353,6 +548,15 @@ impl SafetyGate {
                 },
             );
         };
+        // A latched fault accepts only its acknowledgement and the stop.
+        if self.state == GateState::Fault
+            && !matches!(request, Request::AcknowledgeFault | Request::EmergencyStop)
+        {
+            return ignored(
+                self,
+                "a fault is latched: only acknowledge and stop are accepted".to_owned(),
+            );
+        }
         match request {
             Request::Arm(info) => {
                 if self.state != GateState::Idle {
@@ -361,9 +565,7 @@ impl SafetyGate {
                         format!("arming needs Idle; the state is {}", self.state),
                     );
                 }
-                let refusal = if !self.robot_fresh(input) {
-                    Some("robot state is not arriving".to_owned())
-                } else if let Some(problem) = input.robot.and_then(Self::arm_problem) {
+                let refusal = if let Some(problem) = self.robot_failure(input) {
                     Some(problem.to_string())
                 } else if deadman_held {
                     Some("the deadman is held; release it before arming".to_owned())
@@ -380,6 +582,7 @@ impl SafetyGate {
                     now,
                     EventKind::Armed {
                         policy: info.name.clone(),
+                        id: info.id,
                         representation: info.representation,
                     },
                 );
@@ -389,17 +592,16 @@ impl SafetyGate {
             Request::Disarm => match self.state {
                 GateState::Armed | GateState::Running | GateState::Holding => {
                     if self.state == GateState::Running {
-                        *command = GateCommand::Hold(Self::measured_target(input.robot));
+                        *command = self.hold_command(input);
                     }
                     self.policy = None;
                     self.log(now, EventKind::Disarmed);
                     self.set_state(now, GateState::Idle);
                 }
-                GateState::Fault => {
-                    self.policy = None;
-                    self.log(now, EventKind::Disarmed);
-                }
-                GateState::Idle | GateState::Disconnected => {
+                GateState::Idle
+                | GateState::Disconnected
+                | GateState::Teleop
+                | GateState::Fault => {
                     ignored(self, format!("nothing is armed ({})", self.state));
                 }
             },
@@ -421,41 +623,63 @@ impl SafetyGate {
             Request::EmergencyStop => {
                 *command = self.enter_fault(input, FaultReason::OperatorStop);
             }
+            Request::ArmCommand { arm, command: c } => {
+                if !matches!(self.state, GateState::Idle | GateState::Disconnected) {
+                    return ignored(
+                        self,
+                        format!(
+                            "{arm} takes enable, disable and home only in Idle; the state is {}",
+                            self.state
+                        ),
+                    );
+                }
+                if !matches!(c, ArmCommand::Enable | ArmCommand::Disable | ArmCommand::Home) {
+                    return ignored(self, "motion goes through the gate's checks".to_owned());
+                }
+                self.approved.push(RobotCommand {
+                    arm: *arm,
+                    command: *c,
+                });
+                // The arm is expected to move (homing): the hold no longer applies.
+                self.hold = None;
+                self.log(
+                    now,
+                    EventKind::ArmCommandSent {
+                        arm: *arm,
+                        command: c.name().to_owned(),
+                    },
+                );
+            }
         }
     }
 
-    /// One control tick: every rule of `shared/spec/safety.md`, in order.
+    /// One control tick: every rule of `SAFETY.md`, in order.
     pub fn tick(&mut self, input: &TickInput<'_>) -> TickOutput {
         let now = input.now;
+        self.approved.clear();
         let deadman_held = self.update_deadman(input);
         let mut command = GateCommand::None;
         let mut reset_execution = false;
+        let resend_hold = self.review_last_hold(input);
+        let before = (self.last_sent, self.last_sent_at);
 
         for request in input.requests {
             self.handle_request(input, request, deadman_held, &mut command);
         }
 
-        let engaged = matches!(
-            self.state,
-            GateState::Armed | GateState::Running | GateState::Holding
-        );
-        // Hard failures first: they latch from any engaged state.
-        if engaged {
-            if let Some(detail) = input.policy_error {
+        // Hard failures first: they latch from any engaged state (and teleoperation).
+        if self.state.policy_engaged() || self.state == GateState::Teleop {
+            if let Some(detail) = input
+                .policy_error
+                .filter(|_| self.state.policy_engaged())
+            {
                 command = self.enter_fault(
                     input,
                     FaultReason::PolicyOutputInvalid {
                         detail: detail.to_owned(),
                     },
                 );
-            } else if !self.robot_fresh(input) {
-                command = self.enter_fault(
-                    input,
-                    FaultReason::BackendStale {
-                        age_s: self.state_age_s(input),
-                    },
-                );
-            } else if let Some(problem) = input.robot.and_then(Self::arm_problem) {
+            } else if let Some(problem) = self.robot_failure(input) {
                 command = self.enter_fault(input, problem);
             }
         }
@@ -469,7 +693,27 @@ impl SafetyGate {
             GateState::Idle => {
                 if !self.robot_fresh(input) {
                     self.set_state(now, GateState::Disconnected);
+                } else if command == GateCommand::None
+                    && let Some(goal) = self.fresh_teleop(input)
+                {
+                    if let Some(problem) = self.robot_failure(input) {
+                        self.note_teleop_ignored(now, problem.to_string());
+                    } else {
+                        self.log(now, EventKind::TeleopStarted);
+                        self.set_state(now, GateState::Teleop);
+                        command = self.teleop_tick(input, &goal);
+                    }
                 }
+            }
+            GateState::Teleop => {
+                command = match self.fresh_teleop(input) {
+                    Some(goal) => self.teleop_tick(input, &goal),
+                    None => {
+                        self.log(now, EventKind::TeleopStopped);
+                        self.set_state(now, GateState::Idle);
+                        self.hold_command(input)
+                    }
+                };
             }
             GateState::Armed | GateState::Holding => {
                 let may_start =
@@ -496,11 +740,349 @@ impl SafetyGate {
             GateState::Fault => {}
         }
 
+        if input.teleop.is_some() && !matches!(self.state, GateState::Idle | GateState::Teleop)
+        {
+            self.note_teleop_ignored(
+                now,
+                format!("teleoperation only from Idle; the state is {}", self.state),
+            );
+        }
+
+        // At most one motion command per control period, whatever woke the loop.
+        if matches!(command, GateCommand::Servo(_) | GateCommand::Teleop(_)) {
+            let too_soon = before.1.is_some_and(|t| {
+                now.seconds_since(t) < MIN_INTERVAL_FRACTION * self.config.control_period_s
+            });
+            if !input.scheduled || too_soon {
+                command = GateCommand::None;
+                (self.last_sent, self.last_sent_at) = before;
+            }
+        }
+
+        match command {
+            GateCommand::Hold(_) => self.watch_new_hold(now),
+            GateCommand::Servo(_) | GateCommand::Teleop(_) => self.hold = None,
+            GateCommand::None => {
+                if resend_hold && !matches!(self.state, GateState::Running | GateState::Teleop) {
+                    command = self.hold_command(input);
+                }
+            }
+        }
+        if let Some(refused) = self.hold_refused_too_long(input) {
+            command = refused;
+        } else if matches!(command, GateCommand::None) {
+            command = self.check_hold_stopped(input);
+        }
+        self.hold_sent_last_tick = matches!(command, GateCommand::Hold(_));
+
         TickOutput {
             state: self.state,
             command,
             reset_execution,
         }
+    }
+
+    /// The control loop stops (a task switch, shutdown): the arms are told to hold and the
+    /// stop is logged, whatever the state. The gate is Disconnected afterwards.
+    pub fn shutdown(&mut self, now: Timestamp, robot: Option<&RobotState>) -> GateCommand {
+        if self.state.policy_engaged() {
+            self.policy = None;
+            self.log(now, EventKind::Disarmed);
+        }
+        self.log(now, EventKind::Stopped);
+        self.set_state(now, GateState::Disconnected);
+        GateCommand::Hold(Self::measured_target(robot))
+    }
+
+    // --- holds: retried until accepted, then checked against the measured state ---------
+
+    /// Folds in whether last tick's hold was accepted; `true` when it must be sent again.
+    fn review_last_hold(&mut self, input: &TickInput<'_>) -> bool {
+        let Some(watch) = self.hold.as_mut() else {
+            return false;
+        };
+        if !self.hold_sent_last_tick {
+            return false;
+        }
+        if input.hold_refused {
+            watch.refusals += 1;
+            watch.accepted = false;
+            let attempts = watch.refusals;
+            // Logged on the 1st, 2nd, 4th, 8th… refusal: retried every tick, never spammed.
+            if attempts.is_power_of_two() {
+                self.log(input.now, EventKind::HoldRetried { attempts });
+            }
+            true
+        } else {
+            watch.accepted = true;
+            false
+        }
+    }
+
+    fn watch_new_hold(&mut self, now: Timestamp) {
+        match self.hold.as_mut() {
+            // A retry keeps the watch's clock: the limit counts from the first hold.
+            Some(w) if !w.accepted => {}
+            _ => {
+                self.hold = Some(HoldWatch {
+                    sent_at: now,
+                    accepted: false,
+                    refusals: 0,
+                    settled_m: None,
+                    drift_logged: false,
+                });
+            }
+        }
+    }
+
+    /// A hold the backend still refuses after the settle time: "did not hold" (outside Fault;
+    /// in Fault it is simply retried).
+    fn hold_refused_too_long(&mut self, input: &TickInput<'_>) -> Option<GateCommand> {
+        let watch = self.hold?;
+        let waited_s = input.now.seconds_since(watch.sent_at);
+        if watch.accepted || waited_s < self.config.hold_settle_s || self.state == GateState::Fault
+        {
+            return None;
+        }
+        let detail = format!(
+            "the backend refused the hold {} times over {:.0} ms",
+            watch.refusals,
+            waited_s * 1e3
+        );
+        let command = self.enter_fault(
+            input,
+            FaultReason::DidNotHold {
+                arm: ArmId::Psm1,
+                detail,
+            },
+        );
+        // Still refused: in Fault it keeps being retried every tick.
+        self.hold = Some(HoldWatch {
+            sent_at: input.now,
+            ..watch
+        });
+        Some(command)
+    }
+
+    /// After the settle time, an arm still moving is "did not hold" (a fault, or in Fault a
+    /// log entry and another hold).
+    fn check_hold_stopped(&mut self, input: &TickInput<'_>) -> GateCommand {
+        let Some(watch) = self.hold else {
+            return GateCommand::None;
+        };
+        let now = input.now;
+        if now.seconds_since(watch.sent_at) < self.config.hold_settle_s {
+            return GateCommand::None;
+        }
+        if !watch.accepted {
+            return GateCommand::None;
+        }
+        let Some(robot) = input.robot.filter(|_| self.robot_fresh(input)) else {
+            return GateCommand::None;
+        };
+        let measured = robot
+            .arms
+            .as_ref()
+            .map(|_, a| a.measured_camera_from_tool.translation.vector);
+        let Some(settled) = watch.settled_m else {
+            if let Some(w) = self.hold.as_mut() {
+                w.settled_m = Some(measured);
+            }
+            return GateCommand::None;
+        };
+        for arm in ArmId::ALL {
+            let moved_m = (measured.get(arm) - settled.get(arm)).norm();
+            if moved_m > self.config.hold_drift_m {
+                if self.state == GateState::Fault {
+                    if !watch.drift_logged {
+                        self.log(now, EventKind::HoldDrift { arm, moved_m });
+                        if let Some(w) = self.hold.as_mut() {
+                            w.drift_logged = true;
+                        }
+                    }
+                    return self.hold_command(input);
+                }
+                self.hold = None;
+                return self.enter_fault(
+                    input,
+                    FaultReason::DidNotHold {
+                        arm,
+                        detail: format!(
+                            "it moved {:.1} mm after the hold settled ({:.1} mm allowed)",
+                            moved_m * 1e3,
+                            self.config.hold_drift_m * 1e3
+                        ),
+                    },
+                );
+            }
+        }
+        GateCommand::None
+    }
+
+    // --- teleoperation --------------------------------------------------------------------
+
+    fn fresh_teleop(&self, input: &TickInput<'_>) -> Option<TeleopGoal> {
+        let goal = input.teleop?;
+        let has_goal = goal.psm1.is_some() || goal.psm2.is_some();
+        (has_goal
+            && fresh(
+                input.now.seconds_since(goal.sampled_at),
+                self.config.teleop_timeout_s,
+            ))
+        .then_some(*goal)
+    }
+
+    fn note_teleop_ignored(&mut self, now: Timestamp, reason: String) {
+        if !self.teleop_ignored_logged {
+            self.teleop_ignored_logged = true;
+            self.log(
+                now,
+                EventKind::RequestIgnored {
+                    request: "teleop".to_owned(),
+                    reason,
+                },
+            );
+        }
+    }
+
+    /// One teleoperation tick: each arm with a goal steps toward it within the limits, and
+    /// the stepped target passes the same checks a policy's does.
+    fn teleop_tick(&mut self, input: &TickInput<'_>, goal: &TeleopGoal) -> GateCommand {
+        let now = input.now;
+        let Some(robot) = input.robot else {
+            return self.enter_fault(input, FaultReason::BackendStale { age_s: None });
+        };
+        let interval_s = self
+            .last_sent_at
+            .map_or(self.config.control_period_s, |t| now.seconds_since(t));
+        let mut targets: Bimanual<Option<ArmTarget>> = Bimanual::default();
+        for arm in ArmId::ALL {
+            let Some(wanted) = goal.get(arm) else {
+                continue;
+            };
+            if !wanted.is_finite() {
+                self.note_teleop_ignored(now, format!("{arm}'s goal is not finite"));
+                continue;
+            }
+            let state = robot.arms.get(arm);
+            let measured = ArmTarget::new(state.measured_camera_from_tool, state.measured_jaw_rad);
+            let reference = self
+                .last_sent
+                .and_then(|l| *l.get(arm))
+                .unwrap_or(measured);
+            let stepped = limit_step(&reference, &wanted, &self.config, interval_s);
+            let position = stepped.camera_from_tool.translation.vector;
+            if !self.config.workspace.contains(&position.into()) {
+                if !*self.teleop_limit_logged.get(arm) {
+                    *self.teleop_limit_logged.get_mut(arm) = true;
+                    self.log(
+                        now,
+                        EventKind::LimitHit {
+                            arm,
+                            limit: "workspace (teleoperation stops at its boundary)".to_owned(),
+                            requested: position.norm(),
+                            clipped_to: reference.camera_from_tool.translation.vector.norm(),
+                        },
+                    );
+                }
+                continue;
+            }
+            *self.teleop_limit_logged.get_mut(arm) = false;
+            if let Err(refusal) = self.check_arm(arm, &stepped, Some(&reference), interval_s, robot)
+            {
+                return match refusal {
+                    Refusal::Fault(reason) => self.enter_fault(input, reason),
+                    // Workspace is handled above; any other hold stops teleoperation.
+                    Refusal::Hold(_) => {
+                        self.log(now, EventKind::TeleopStopped);
+                        self.set_state(now, GateState::Idle);
+                        self.hold_command(input)
+                    }
+                };
+            }
+            *targets.get_mut(arm) = Some(stepped);
+        }
+        if targets.psm1.is_none() && targets.psm2.is_none() {
+            return GateCommand::None;
+        }
+        let mut last = self.last_sent.unwrap_or_default();
+        for arm in ArmId::ALL {
+            if let Some(t) = targets.get(arm) {
+                *last.get_mut(arm) = Some(*t);
+            }
+        }
+        self.last_sent = Some(last);
+        self.last_sent_at = Some(now);
+        GateCommand::Teleop(targets)
+    }
+
+    // --- the checks every target passes ---------------------------------------------------
+
+    /// Finite, near the measured pose, within the speed and step limits of `reference` for
+    /// `interval_s`, inside the workspace. The jaw is clipped before this is called.
+    fn check_arm(
+        &self,
+        arm: ArmId,
+        t: &ArmTarget,
+        reference: Option<&ArmTarget>,
+        interval_s: f64,
+        robot: &RobotState,
+    ) -> Result<(), Refusal> {
+        if !t.is_finite() {
+            return Err(Refusal::Fault(FaultReason::NonFiniteTarget { arm }));
+        }
+        let measured = &robot.arms.get(arm).measured_camera_from_tool;
+        let translation_m = translation_distance_m(&t.camera_from_tool, measured);
+        let rotation_rad = rotation_distance_rad(&t.camera_from_tool, measured);
+        if translation_m > self.config.max_deviation_translation_m
+            || rotation_rad > self.config.max_deviation_rotation_rad
+        {
+            return Err(Refusal::Fault(FaultReason::TargetFarFromMeasured {
+                arm,
+                translation_m,
+                rotation_rad,
+            }));
+        }
+        if let Some(r) = reference {
+            let allowed = self.config.allowed_step(interval_s);
+            let steps = [
+                (
+                    StepQuantity::Translation,
+                    translation_distance_m(&t.camera_from_tool, &r.camera_from_tool),
+                    allowed.translation_m,
+                ),
+                (
+                    StepQuantity::Rotation,
+                    rotation_distance_rad(&t.camera_from_tool, &r.camera_from_tool),
+                    allowed.rotation_rad,
+                ),
+                (
+                    StepQuantity::Jaw,
+                    (t.jaw_rad - r.jaw_rad).abs(),
+                    allowed.jaw_rad,
+                ),
+            ];
+            for (quantity, value, limit) in steps {
+                // A target identical to the reference is always allowed (zero interval).
+                if value > limit && value > 1e-12 {
+                    return Err(Refusal::Fault(FaultReason::StepTooLarge {
+                        arm,
+                        quantity,
+                        value,
+                        limit,
+                        interval_s,
+                    }));
+                }
+            }
+        }
+        let p = t.camera_from_tool.translation.vector;
+        if !self.config.workspace.contains(&p.into()) {
+            return Err(Refusal::Hold(HoldReason::Workspace {
+                arm,
+                position_m: [p.x, p.y, p.z],
+            }));
+        }
+        Ok(())
     }
 
     /// The checks a Running tick applies to the candidate target.
@@ -522,18 +1104,35 @@ impl SafetyGate {
                     .map(|(_, t)| *t)
                     .max();
                 let age_s = newest.map(|t| now.seconds_since(t));
-                let fresh = age_s.is_some_and(|a| a >= -FUTURE_TOLERANCE_S && a <= max_frame_age_s);
-                (!fresh).then_some((camera, age_s))
+                let is_fresh = age_s.is_some_and(|a| fresh(a, max_frame_age_s));
+                (!is_fresh).then_some((camera, age_s))
             })
         });
         if let Some((camera, age_s)) = stale_camera {
             return self.enter_holding(input, HoldReason::FramesStale { camera, age_s });
         }
 
-        // Inference freshness, and only chunks observed after the resume.
-        let candidate = input
+        // Only chunks observed after the resume, and only the armed policy's.
+        let armed = self.policy.as_ref().map(|p| p.id);
+        let mut candidate = input
             .candidate
             .filter(|c| c.oldest_observed_at >= running_since);
+        if let Some(c) = candidate
+            && (armed.is_none() || c.policy != armed)
+        {
+            if !self.chunk_ignored_logged {
+                self.chunk_ignored_logged = true;
+                let reason = match (c.policy, armed) {
+                    (Some(from), Some(armed)) => {
+                        format!("made by policy {from}; the armed policy is {armed}")
+                    }
+                    (None, _) => "its contributors come from different policies".to_owned(),
+                    (_, None) => "no policy is armed".to_owned(),
+                };
+                self.log(now, EventKind::ChunkIgnored { reason });
+            }
+            candidate = None;
+        }
         let Some(candidate) = candidate else {
             // Measured from the last target sent (or the resume), not from the resume alone.
             let waited_s = now.seconds_since(self.last_sent_at.unwrap_or(running_since));
@@ -542,16 +1141,31 @@ impl SafetyGate {
             }
             return GateCommand::None;
         };
-        let age_s = now.seconds_since(candidate.newest_observed_at);
-        if !(age_s >= -FUTURE_TOLERANCE_S && age_s <= self.config.max_chunk_age_s) {
+        // Inference freshness of EVERY contributor: the oldest weighs most in an ensemble.
+        let age_s = now.seconds_since(candidate.oldest_observed_at);
+        let newest_age_s = now.seconds_since(candidate.newest_observed_at);
+        if !(fresh(age_s, self.config.max_chunk_age_s) && newest_age_s >= -FUTURE_TOLERANCE_S) {
             return self.enter_holding(input, HoldReason::ChunkStale { age_s });
         }
-        let skew_s = candidate
-            .newest_anchor_measured_at
-            .seconds_since(candidate.newest_observed_at)
-            .abs();
-        if skew_s > self.config.max_anchor_skew_s {
-            return self.enter_holding(input, HoldReason::AnchorSkew { skew_s });
+        if candidate.max_anchor_skew_s > self.config.max_anchor_skew_s
+            || !candidate.max_anchor_skew_s.is_finite()
+        {
+            return self.enter_holding(
+                input,
+                HoldReason::AnchorSkew {
+                    skew_s: candidate.max_anchor_skew_s,
+                },
+            );
+        }
+        if candidate.max_frames_span_s > self.config.max_frame_skew_s
+            || !candidate.max_frames_span_s.is_finite()
+        {
+            return self.enter_holding(
+                input,
+                HoldReason::FrameSkew {
+                    span_s: candidate.max_frames_span_s,
+                },
+            );
         }
 
         let mut target = candidate.target;
@@ -583,74 +1197,32 @@ impl SafetyGate {
         }
 
         // Hard checks for both arms before any soft one, so a hold never masks a fault.
-        let reference = self
-            .last_sent
-            .or_else(|| Self::measured_target(Some(robot)));
+        let (reference, interval_s) = match (self.last_sent, self.last_sent_at) {
+            (Some(l), Some(at)) => (
+                l.psm1.zip(l.psm2).map(|(a, b)| Bimanual::new(a, b)),
+                now.seconds_since(at),
+            ),
+            _ => (
+                Self::measured_target(Some(robot)),
+                self.config.control_period_s,
+            ),
+        };
+        let mut soft: Option<HoldReason> = None;
         for arm in ArmId::ALL {
-            let t = target.get(arm);
-            let measured = &robot.arms.get(arm).measured_camera_from_tool;
-            let translation_m = translation_distance_m(&t.camera_from_tool, measured);
-            let rotation_rad = rotation_distance_rad(&t.camera_from_tool, measured);
-            if translation_m > self.config.max_deviation_translation_m
-                || rotation_rad > self.config.max_deviation_rotation_rad
-            {
-                return self.enter_fault(
-                    input,
-                    FaultReason::TargetFarFromMeasured {
-                        arm,
-                        translation_m,
-                        rotation_rad,
-                    },
-                );
-            }
-            if let Some(reference) = reference {
-                let r = reference.get(arm);
-                let steps = [
-                    (
-                        StepQuantity::Translation,
-                        translation_distance_m(&t.camera_from_tool, &r.camera_from_tool),
-                        self.config.max_step_translation_m,
-                    ),
-                    (
-                        StepQuantity::Rotation,
-                        rotation_distance_rad(&t.camera_from_tool, &r.camera_from_tool),
-                        self.config.max_step_rotation_rad,
-                    ),
-                    (
-                        StepQuantity::Jaw,
-                        (t.jaw_rad - r.jaw_rad).abs(),
-                        self.config.max_step_jaw_rad,
-                    ),
-                ];
-                for (quantity, value, limit) in steps {
-                    if value > limit {
-                        return self.enter_fault(
-                            input,
-                            FaultReason::StepTooLarge {
-                                arm,
-                                quantity,
-                                value,
-                                limit,
-                            },
-                        );
-                    }
+            let r = reference.as_ref().map(|r| r.get(arm));
+            match self.check_arm(arm, target.get(arm), r, interval_s, robot) {
+                Ok(()) => {}
+                Err(Refusal::Fault(reason)) => return self.enter_fault(input, reason),
+                Err(Refusal::Hold(reason)) => {
+                    soft.get_or_insert(reason);
                 }
             }
         }
-        for arm in ArmId::ALL {
-            let p = target.get(arm).camera_from_tool.translation.vector;
-            if !self.config.workspace.contains(&p.into()) {
-                return self.enter_holding(
-                    input,
-                    HoldReason::Workspace {
-                        arm,
-                        position_m: [p.x, p.y, p.z],
-                    },
-                );
-            }
+        if let Some(reason) = soft {
+            return self.enter_holding(input, reason);
         }
 
-        self.last_sent = Some(target);
+        self.last_sent = Some(target.map(|_, t| Some(t)));
         self.last_sent_at = Some(now);
         GateCommand::Servo(target)
     }

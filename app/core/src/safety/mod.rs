@@ -1,4 +1,4 @@
-//! The safety gate of `shared/spec/safety.md`: states, the deadman heartbeat, every check a
+//! The safety gate of `SAFETY.md` (after `shared/spec/safety.md`): states, the deadman heartbeat, every check a
 //! target passes before it reaches the backend, fault latching and acknowledgement, and the
 //! event log.
 //!
@@ -8,12 +8,16 @@
 pub mod config;
 pub mod events;
 mod gate;
+pub mod motion;
 
-pub use config::{ConfigError, DeadmanSource, SafetyConfig, Workspace};
+pub use config::{ConfigError, DeadmanSource, SafetyConfig, StepAllowance, Workspace};
 pub use events::{
     EventKind, FaultReason, GateState, HoldReason, PolicyInfo, Request, SafetyEvent, StepQuantity,
 };
-pub use gate::{DeadmanSample, GateCommand, GateSnapshot, SafetyGate, TickInput, TickOutput};
+pub use gate::{
+    DeadmanSample, GateCommand, GateSnapshot, SafetyGate, TeleopGoal, TickInput, TickOutput,
+};
+pub use motion::{ResumeRamp, limit_step};
 
 #[cfg(test)]
 mod tests;

@@ -3,14 +3,15 @@
 use nalgebra::{UnitQuaternion, Vector3};
 
 use super::*;
-use crate::backend::{ArmState, OperatingState, RobotState};
+use crate::backend::{ArmCommand, ArmState, OperatingState, RobotCommand, RobotState};
 use crate::camera::CameraId;
-use crate::execution::ExecutedTarget;
+use crate::execution::{ExecutedTarget, PolicyId};
 use crate::frames::{ArmId, ArmTarget, Bimanual, BimanualTarget, Pose, pose_from_parts};
 use crate::representation::ActionRepresentation;
 use crate::time::{Clock, ManualClock, Timestamp};
 
 const TICK_S: f64 = 0.01;
+const POLICY: PolicyId = PolicyId(0xA11CE);
 
 fn home_pose(arm: ArmId) -> Pose {
     let x = if arm == ArmId::Psm1 { 0.03 } else { -0.03 };
@@ -24,6 +25,7 @@ fn arm_state(arm: ArmId, at: Timestamp) -> ArmState {
 fn policy() -> PolicyInfo {
     PolicyInfo {
         name: "scripted-tissue-lift".into(),
+        id: POLICY,
         representation: ActionRepresentation::HybridRelative,
         cameras: vec![CameraId::EndoscopeLeft, CameraId::WristPsm1],
     }
@@ -46,6 +48,21 @@ struct Fixture {
     requests: Vec<Request>,
     candidate: Option<ExecutedTarget>,
     policy_error: Option<String>,
+    teleop: Option<TeleopGoal>,
+    /// The next tick is an early one (woken by an urgent message), not the scheduled one.
+    early: bool,
+    /// The backend refuses holds.
+    refuse_holds: bool,
+    /// Last tick's command was a hold the backend refused.
+    hold_refused: bool,
+    /// The robot follows servo targets (false: it keeps moving on its own, see `drift_m`).
+    follow: bool,
+    /// Added to PSM1's measured x every tick (an arm that does not stop).
+    drift_m: f64,
+    /// PSM2's own measurement keeps arriving (false: its topic stalled).
+    psm2_alive: bool,
+    /// Samples of other sources sent with every tick.
+    extra_sources: Vec<(DeadmanSource, bool)>,
     events: Vec<SafetyEvent>,
 }
 
@@ -70,6 +87,14 @@ impl Fixture {
             requests: vec![],
             candidate: None,
             policy_error: None,
+            teleop: None,
+            early: false,
+            refuse_holds: false,
+            hold_refused: false,
+            follow: true,
+            drift_m: 0.0,
+            psm2_alive: true,
+            extra_sources: vec![],
             events: vec![],
         }
     }
@@ -80,15 +105,19 @@ impl Fixture {
 
     /// Advances one control period and runs one tick.
     fn tick(&mut self) -> TickOutput {
-        self.clock.advance_s(TICK_S);
+        self.tick_after(TICK_S)
+    }
+
+    /// Advances `dt_s` and runs one tick.
+    fn tick_after(&mut self, dt_s: f64) -> TickOutput {
+        self.clock.advance_s(dt_s);
         let now = self.now();
+        self.robot.arms.psm1.measured_camera_from_tool.translation.vector.x += self.drift_m;
         if self.robot_alive {
             self.robot.received_at = now;
-            for (_, a) in [
-                (0, &mut self.robot.arms.psm1),
-                (1, &mut self.robot.arms.psm2),
-            ] {
-                a.measured_at = now;
+            self.robot.arms.psm1.measured_at = now;
+            if self.psm2_alive {
+                self.robot.arms.psm2.measured_at = now;
             }
         }
         if self.cameras_alive {
@@ -104,6 +133,15 @@ impl Fixture {
                 sampled_at: now,
             })
             .into_iter()
+            .chain(
+                self.extra_sources
+                    .iter()
+                    .map(|&(source, held)| DeadmanSample {
+                        source,
+                        held,
+                        sampled_at: now,
+                    }),
+            )
             .collect();
         let requests = std::mem::take(&mut self.requests);
         let policy_error = self.policy_error.take();
@@ -115,13 +153,25 @@ impl Fixture {
             candidate: self.candidate.as_ref(),
             policy_error: policy_error.as_deref(),
             requests: &requests,
+            teleop: self.teleop.as_ref(),
+            scheduled: !std::mem::take(&mut self.early),
+            hold_refused: self.hold_refused,
         });
-        if let GateCommand::Servo(t) = out.command {
+        self.hold_refused = self.refuse_holds && matches!(out.command, GateCommand::Hold(_));
+        let targets = match out.command {
+            GateCommand::Servo(t) => t.map(|_, a| Some(a)),
+            GateCommand::Teleop(t) => t,
+            _ => Bimanual::default(),
+        };
+        if self.follow {
             // The robot tracks its goal exactly.
-            self.robot.arms.psm1.measured_camera_from_tool = t.psm1.camera_from_tool;
-            self.robot.arms.psm2.measured_camera_from_tool = t.psm2.camera_from_tool;
-            self.robot.arms.psm1.measured_jaw_rad = t.psm1.jaw_rad;
-            self.robot.arms.psm2.measured_jaw_rad = t.psm2.jaw_rad;
+            for arm in ArmId::ALL {
+                if let Some(t) = targets.get(arm) {
+                    let a = self.robot.arms.get_mut(arm);
+                    a.measured_camera_from_tool = t.camera_from_tool;
+                    a.measured_jaw_rad = t.jaw_rad;
+                }
+            }
         }
         self.events.extend(self.gate.drain_events());
         out
@@ -179,7 +229,9 @@ fn candidate(target: BimanualTarget, observed_at: Timestamp) -> ExecutedTarget {
         target,
         newest_observed_at: observed_at,
         oldest_observed_at: observed_at,
-        newest_anchor_measured_at: observed_at,
+        max_anchor_skew_s: 0.0,
+        max_frames_span_s: 0.0,
+        policy: Some(POLICY),
         newest_inferred_at: observed_at,
         newest_sequence: 1,
         contributing_chunks: 1,
@@ -248,7 +300,7 @@ fn arming_is_refused_unless_every_check_passes() {
     f.requests.push(Request::Arm(policy()));
     f.tick();
     assert_eq!(f.gate.state(), GateState::Armed);
-    assert!(f.has_event(|e| matches!(e, EventKind::Armed { policy, representation: ActionRepresentation::HybridRelative } if policy == "scripted-tissue-lift")));
+    assert!(f.has_event(|e| matches!(e, EventKind::Armed { policy, representation: ActionRepresentation::HybridRelative, .. } if policy == "scripted-tissue-lift")));
     // Arming again is not a valid request in Armed.
     f.requests.push(Request::Arm(policy()));
     f.tick();
@@ -363,22 +415,39 @@ fn deadman_is_a_heartbeat_so_a_frozen_input_thread_stops_motion() {
 #[test]
 fn pressing_again_resumes_from_the_current_pose() {
     let mut f = Fixture::running(SafetyConfig::default());
+    let GateCommand::Servo(before_hold) = f.tick().command else {
+        panic!("streaming")
+    };
     f.deadman = Some(false);
-    f.tick();
-    // Chunks made while holding (or before the release) are stale on resume.
-    f.fresh_candidate(0.0005);
+    assert!(is_hold(&f.tick()));
+    // While holding, the tool settles 1.5 mm away from the last target (tissue pushed it;
+    // backlash): "where it would have been" and "where it is" now differ.
+    f.robot.arms.psm1.measured_camera_from_tool.translation.vector.x -= 0.0015;
+    f.robot.arms.psm2.measured_camera_from_tool.translation.vector.x -= 0.0015;
+    // A chunk made before the resume, continuing the old motion, must never run.
+    let stale = f.candidate.expect("a candidate");
     f.ticks(5);
     f.deadman = Some(true);
     let out = f.tick();
     assert_eq!(out.state, GateState::Running);
     assert!(out.reset_execution);
+    f.candidate = Some(stale);
     assert_eq!(f.tick().command, GateCommand::None, "stale chunk discarded");
+    // A fresh chunk 0.5 mm from the CURRENT pose runs, although it is 1.5 mm from the last
+    // target sent before the hold (more than one step from there).
     f.fresh_candidate(0.0005);
-    let out = f.tick();
-    let GateCommand::Servo(t) = out.command else {
-        panic!("fresh chunk runs")
+    let fresh = f.candidate.expect("a candidate").target;
+    let GateCommand::Servo(t) = f.tick().command else {
+        panic!("fresh chunk runs: {:?}", f.fault())
     };
-    assert!(t.is_finite());
+    assert_eq!(t, fresh);
+    for arm in ArmId::ALL {
+        let from_old = crate::frames::translation_distance_m(
+            &t.get(arm).camera_from_tool,
+            &before_hold.get(arm).camera_from_tool,
+        );
+        assert!(from_old > 0.0009, "{arm}: {from_old}");
+    }
 }
 
 #[test]
@@ -435,6 +504,9 @@ fn future_dated_and_out_of_order_samples_do_not_count() {
         candidate: None,
         policy_error: None,
         requests: &[],
+        teleop: None,
+        scheduled: true,
+        hold_refused: false,
     });
     assert_eq!(out.state, GateState::Armed);
     // A release sample that arrives late but is newer than an earlier "held" wins.
@@ -464,6 +536,9 @@ fn future_dated_and_out_of_order_samples_do_not_count() {
         candidate: None,
         policy_error: None,
         requests: &[],
+        teleop: None,
+        scheduled: true,
+        hold_refused: false,
     });
     assert!(!g.snapshot(t).deadman_held);
 }
@@ -569,7 +644,7 @@ fn per_step_translation_rotation_and_jaw_limits_fault() {
     ));
     let text = f.fault().unwrap().to_string();
     assert!(
-        text.contains("jaw step") && text.contains("0.050"),
+        text.contains("jaw moved") && text.contains("0.050"),
         "{text}"
     );
     // Just inside every limit streams.
@@ -673,6 +748,7 @@ fn workspace_exit_holds_and_needs_a_new_press() {
 fn jaw_outside_range_is_clipped_and_logged_once() {
     let mut f = Fixture::running(SafetyConfig {
         max_step_jaw_rad: 10.0,
+        max_speed_jaw_rad_per_s: 1000.0,
         ..SafetyConfig::default()
     });
     for _ in 0..5 {
@@ -798,7 +874,7 @@ fn anchor_measured_away_from_the_frames_holds() {
     let mut f = Fixture::running(SafetyConfig::default());
     f.fresh_candidate(0.0);
     if let Some(c) = f.candidate.as_mut() {
-        c.newest_anchor_measured_at = c.newest_observed_at.add_secs_f64(-0.05);
+        c.max_anchor_skew_s = 0.05;
     }
     let out = f.tick();
     assert_eq!(out.state, GateState::Holding);
@@ -890,7 +966,7 @@ fn event_log_records_the_session_readably() {
     let joined = lines.join("\n");
     for needle in [
         "state Disconnected → Idle",
-        "armed policy `scripted-tissue-lift` (hybrid-relative)",
+        "armed policy `scripted-tissue-lift` [00000000000a11ce] (hybrid-relative)",
         "deadman pressed",
         "resumed from the current pose",
         "deadman released (keyboard)",
@@ -944,6 +1020,9 @@ fn a_tie_between_held_and_released_samples_is_a_release() {
         candidate: None,
         policy_error: None,
         requests: &[],
+        teleop: None,
+        scheduled: true,
+        hold_refused: false,
     });
     assert!(is_hold(&out), "{out:?}");
 }
@@ -999,4 +1078,464 @@ fn a_gap_in_targets_holds_only_after_the_chunk_age_limit() {
     assert!(
         matches!(f.hold_reason(), Some(HoldReason::NoFreshChunk { waited_s }) if waited_s > 0.5 && waited_s < 0.52)
     );
+}
+
+// --- Regression tests for the review of 2026-12 (SAFETY.md lists them by defect) ----------
+
+/// Defect 1: the step limits were per command, whatever the time between commands, so a
+/// loop that streamed 2–3× per period moved 2–3× faster than the limits meant.
+#[test]
+fn speed_is_capped_by_the_time_since_the_last_command() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    // 0.8 mm in 6 ms is 0.13 m/s: within the 1 mm step, over the 0.1 m/s speed limit.
+    f.fresh_candidate(0.0008);
+    let out = f.tick_after(0.006);
+    assert_eq!(out.state, GateState::Fault, "{out:?}");
+    let Some(FaultReason::StepTooLarge {
+        quantity: StepQuantity::Translation,
+        limit,
+        interval_s,
+        ..
+    }) = f.fault()
+    else {
+        panic!("{:?}", f.fault())
+    };
+    assert!((interval_s - 0.006).abs() < 1e-9, "{interval_s}");
+    assert!((limit - 0.0006).abs() < 1e-9, "{limit}");
+}
+
+/// Defect 1 (`--rate-hz 1000`): at 1 kHz the same per-command step would be 1 m/s.
+#[test]
+fn a_faster_loop_does_not_move_faster() {
+    let config = SafetyConfig {
+        control_period_s: 0.001,
+        ..SafetyConfig::default()
+    };
+    let mut f = Fixture::new(config);
+    f.tick_after(0.001);
+    f.requests.push(Request::Arm(policy()));
+    f.tick_after(0.001);
+    f.deadman = Some(true);
+    assert_eq!(f.tick_after(0.001).state, GateState::Running);
+    f.fresh_candidate(0.00005);
+    assert!(matches!(f.tick_after(0.001).command, GateCommand::Servo(_)));
+    // 0.5 mm per 1 ms tick is 0.5 m/s.
+    f.fresh_candidate(0.0005);
+    let out = f.tick_after(0.001);
+    assert_eq!(out.state, GateState::Fault, "{out:?}");
+}
+
+/// Defect 1: a tick run early (the loop woke on a message) may hold but never streams, and
+/// a scheduled tick that comes too soon after the last command streams nothing.
+#[test]
+fn at_most_one_motion_command_per_control_period() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.fresh_candidate(0.0001);
+    f.early = true;
+    assert_eq!(f.tick_after(0.002).command, GateCommand::None);
+    assert_eq!(f.gate.state(), GateState::Running);
+    f.fresh_candidate(0.0001);
+    assert_eq!(f.tick_after(0.002).command, GateCommand::None, "too soon");
+    f.fresh_candidate(0.0001);
+    assert!(matches!(f.tick_after(0.006).command, GateCommand::Servo(_)));
+    // An early tick on a release holds at once.
+    f.deadman = Some(false);
+    f.early = true;
+    assert!(is_hold(&f.tick_after(0.001)));
+}
+
+/// Defect 1: samples from sources that are not configured are ignored, and logged once.
+#[test]
+fn unconfigured_sources_are_ignored_and_logged_once() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.extra_sources = vec![
+        (DeadmanSource::OnScreen, false),
+        (DeadmanSource::Gamepad, false),
+    ];
+    for _ in 0..20 {
+        f.fresh_candidate(0.0003);
+        assert!(matches!(f.tick().command, GateCommand::Servo(_)));
+    }
+    let ignored: Vec<_> = f
+        .events
+        .iter()
+        .filter_map(|e| match e.kind {
+            EventKind::DeadmanSourceIgnored { source } => Some(source),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        ignored,
+        vec![DeadmanSource::OnScreen, DeadmanSource::Gamepad]
+    );
+}
+
+/// Defect 3: with ensembling the oldest chunk weighs most; the gate checked the newest.
+#[test]
+fn a_contributor_older_than_the_age_limit_holds() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    for _ in 0..80 {
+        f.fresh_candidate(0.0001);
+        f.tick();
+    }
+    assert_eq!(f.gate.state(), GateState::Running);
+    f.fresh_candidate(0.0001);
+    if let Some(c) = f.candidate.as_mut() {
+        // The newest contributor is fresh; the oldest was observed 0.6 s ago.
+        c.oldest_observed_at = c.newest_observed_at.add_secs_f64(-0.6);
+        c.contributing_chunks = 12;
+    }
+    let out = f.tick();
+    assert_eq!(out.state, GateState::Holding);
+    assert!(
+        matches!(f.hold_reason(), Some(HoldReason::ChunkStale { age_s }) if age_s > 0.6),
+        "{:?}",
+        f.hold_reason()
+    );
+}
+
+/// Defect 4: a heartbeat that comes back after a timeout is not a new press.
+#[test]
+fn a_heartbeat_that_comes_back_does_not_resume_motion() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    // The input thread freezes for 150 ms while the surgeon keeps holding.
+    f.deadman = None;
+    f.ticks(15);
+    assert_eq!(f.gate.state(), GateState::Holding);
+    assert!(f.has_event(|e| matches!(
+        e,
+        EventKind::DeadmanAwaitingRelease {
+            source: DeadmanSource::Keyboard
+        }
+    )));
+    // It comes back, still held: no motion, however long.
+    f.deadman = Some(true);
+    for _ in 0..50 {
+        f.fresh_candidate(0.0001);
+        let out = f.tick();
+        assert_eq!(out.state, GateState::Holding);
+        assert!(!matches!(out.command, GateCommand::Servo(_)));
+    }
+    let snap = f.gate.snapshot(f.now());
+    assert_eq!(snap.awaiting_release, vec![DeadmanSource::Keyboard]);
+    assert!(!snap.deadman_held);
+    // The operator's own release, then a press: running again.
+    f.deadman = Some(false);
+    f.tick();
+    f.deadman = Some(true);
+    assert_eq!(f.tick().state, GateState::Running);
+}
+
+/// Defect 4: a release delivered late, but sampled after the lost heartbeat, counts; one
+/// sampled before it does not.
+#[test]
+fn only_a_release_after_the_lost_heartbeat_re_enables_the_source() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    let last_held = f.now();
+    f.deadman = None;
+    f.ticks(15);
+    f.deadman = Some(true);
+    // A release sampled before the last held sample (out of order): does not count.
+    f.extra_sources = vec![];
+    let now = f.now().add_secs_f64(TICK_S);
+    f.clock.set(now);
+    let late_old_release = DeadmanSample {
+        source: DeadmanSource::Keyboard,
+        held: false,
+        sampled_at: last_held.add_secs_f64(-0.005),
+    };
+    let held_now = DeadmanSample {
+        source: DeadmanSource::Keyboard,
+        held: true,
+        sampled_at: now,
+    };
+    f.robot.received_at = now;
+    f.robot.arms.psm1.measured_at = now;
+    f.robot.arms.psm2.measured_at = now;
+    for fr in &mut f.frames {
+        fr.1 = now;
+    }
+    let out = f.gate.tick(&TickInput {
+        now,
+        robot: Some(&f.robot),
+        deadman: &[late_old_release, held_now],
+        camera_frames: &f.frames,
+        candidate: None,
+        policy_error: None,
+        requests: &[],
+        teleop: None,
+        scheduled: true,
+        hold_refused: false,
+    });
+    assert_eq!(out.state, GateState::Holding);
+}
+
+/// Defect 6: in Fault only acknowledge and stop are accepted; every refusal is logged.
+#[test]
+fn a_latched_fault_accepts_only_acknowledge_and_stop() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.requests.push(Request::EmergencyStop);
+    assert_eq!(f.tick().state, GateState::Fault);
+    f.deadman = Some(false);
+    for command in [ArmCommand::Enable, ArmCommand::Home, ArmCommand::Disable] {
+        f.requests.push(Request::ArmCommand {
+            arm: ArmId::Psm1,
+            command,
+        });
+    }
+    f.requests.push(Request::Disarm);
+    f.requests.push(Request::Arm(policy()));
+    f.tick();
+    assert!(f.gate.approved_commands().is_empty());
+    assert_eq!(f.gate.state(), GateState::Fault);
+    let refusals = f
+        .events
+        .iter()
+        .filter(|e| matches!(&e.kind, EventKind::RequestIgnored { reason, .. } if reason.contains("fault is latched")))
+        .count();
+    assert_eq!(refusals, 5);
+    f.requests.push(Request::AcknowledgeFault);
+    assert_eq!(f.tick().state, GateState::Idle);
+    f.requests.push(Request::ArmCommand {
+        arm: ArmId::Psm2,
+        command: ArmCommand::Home,
+    });
+    f.tick();
+    assert_eq!(
+        f.gate.approved_commands(),
+        &[RobotCommand {
+            arm: ArmId::Psm2,
+            command: ArmCommand::Home
+        }]
+    );
+    // Motion commands never pass as arm commands.
+    f.requests.push(Request::ArmCommand {
+        arm: ArmId::Psm2,
+        command: ArmCommand::Hold,
+    });
+    f.tick();
+    assert!(f.gate.approved_commands().is_empty());
+}
+
+/// Defect 7: each arm publishes on its own; a dead PSM2 topic must not go unnoticed.
+#[test]
+fn each_arm_s_own_measurement_must_be_fresh() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.psm2_alive = false;
+    let mut ticks = 0;
+    while f.gate.state() == GateState::Running {
+        f.fresh_candidate(0.0001);
+        f.tick();
+        ticks += 1;
+        assert!(ticks <= 11, "still running with PSM2 silent for {ticks} ticks");
+    }
+    assert!(
+        matches!(
+            f.fault(),
+            Some(FaultReason::ArmStateStale {
+                arm: ArmId::Psm2,
+                ..
+            })
+        ),
+        "{:?}",
+        f.fault()
+    );
+    // And arming is refused while it stays silent.
+    f.requests.push(Request::AcknowledgeFault);
+    f.tick();
+    f.requests.push(Request::Arm(policy()));
+    f.tick();
+    assert_eq!(f.gate.state(), GateState::Idle);
+    assert!(f.has_event(|e| matches!(e, EventKind::ArmRefused { reason } if reason.contains("PSM2"))));
+}
+
+/// Defect 8: the frames of one query may not be far apart.
+#[test]
+fn frames_captured_far_apart_hold() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.fresh_candidate(0.0001);
+    if let Some(c) = f.candidate.as_mut() {
+        c.max_frames_span_s = 0.08;
+    }
+    assert_eq!(f.tick().state, GateState::Holding);
+    assert!(matches!(
+        f.hold_reason(),
+        Some(HoldReason::FrameSkew { span_s }) if (span_s - 0.08).abs() < 1e-12
+    ));
+}
+
+/// Defect 9: a refused hold is retried every tick, and faults if never accepted.
+#[test]
+fn a_refused_hold_is_retried_every_tick_then_faults() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.refuse_holds = true;
+    f.deadman = Some(false);
+    let mut holds = 0;
+    for _ in 0..24 {
+        if is_hold(&f.tick()) {
+            holds += 1;
+        }
+    }
+    assert_eq!(holds, 24, "a hold every tick while refused");
+    assert_eq!(f.gate.state(), GateState::Holding);
+    f.ticks(3);
+    assert!(
+        matches!(f.fault(), Some(FaultReason::DidNotHold { ref detail, .. }) if detail.contains("refused")),
+        "{:?}",
+        f.fault()
+    );
+    assert!(f.has_event(|e| matches!(e, EventKind::HoldRetried { attempts: 1 })));
+    // In Fault it keeps asking.
+    assert!(is_hold(&f.tick()));
+}
+
+/// Defect 9: an accepted hold is checked against the measured state.
+#[test]
+fn an_arm_that_keeps_moving_after_a_hold_faults() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.deadman = Some(false);
+    assert!(is_hold(&f.tick()));
+    // Coasting that stops within the settle time is fine.
+    f.drift_m = 0.0005;
+    f.ticks(10);
+    f.drift_m = 0.0;
+    f.ticks(40);
+    assert_eq!(f.gate.state(), GateState::Holding);
+    // An arm that keeps going after settling is not holding.
+    f.drift_m = 0.0002;
+    let mut ticks = 0;
+    while f.gate.state() == GateState::Holding {
+        f.tick();
+        ticks += 1;
+        assert!(ticks < 20);
+    }
+    assert!(
+        matches!(f.fault(), Some(FaultReason::DidNotHold { arm: ArmId::Psm1, .. })),
+        "{:?}",
+        f.fault()
+    );
+}
+
+/// Defect 10: stopping the loop always holds and logs it.
+#[test]
+fn shutdown_holds_and_logs_from_any_state() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    let robot = f.robot.clone();
+    let command = f.gate.shutdown(f.now(), Some(&robot));
+    assert!(matches!(command, GateCommand::Hold(Some(_))));
+    f.events.extend(f.gate.drain_events());
+    assert!(f.has_event(|e| matches!(e, EventKind::Stopped)));
+    assert!(f.has_event(|e| matches!(e, EventKind::Disarmed)));
+    assert_eq!(f.gate.state(), GateState::Disconnected);
+}
+
+/// Defect 11: chunks name their policy; only the armed policy's run.
+#[test]
+fn chunks_of_another_policy_never_run() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    let mut servos = 0;
+    for _ in 0..60 {
+        f.fresh_candidate(0.0001);
+        if let Some(c) = f.candidate.as_mut() {
+            c.policy = Some(PolicyId(0xB0B));
+        }
+        if matches!(f.tick().command, GateCommand::Servo(_)) {
+            servos += 1;
+        }
+    }
+    assert_eq!(servos, 0);
+    assert!(matches!(
+        f.hold_reason(),
+        Some(HoldReason::NoFreshChunk { .. })
+    ));
+    let ignored = f
+        .events
+        .iter()
+        .filter(|e| matches!(e.kind, EventKind::ChunkIgnored { .. }))
+        .count();
+    assert_eq!(ignored, 1, "logged once per episode");
+}
+
+fn teleop_goal(f: &Fixture, arm: ArmId, dx_m: f64) -> TeleopGoal {
+    let mut t = ArmTarget::new(home_pose(arm), 0.2);
+    t.camera_from_tool.translation.vector.x += dx_m;
+    TeleopGoal {
+        psm1: (arm == ArmId::Psm1).then_some(t),
+        psm2: (arm == ArmId::Psm2).then_some(t),
+        sampled_at: f.now().add_secs_f64(TICK_S),
+    }
+}
+
+/// Teleoperation streams only through the gate: its own mode, the speed limit, one arm.
+#[test]
+fn teleoperation_streams_through_the_gate_within_the_limits() {
+    let mut f = Fixture::new(SafetyConfig::default());
+    f.tick();
+    let start = f.robot.arms.psm1.measured_camera_from_tool;
+    let psm2_start = f.robot.arms.psm2.measured_camera_from_tool;
+    for i in 0..10 {
+        f.teleop = Some(teleop_goal(&f, ArmId::Psm1, 0.02));
+        let out = f.tick();
+        assert_eq!(out.state, GateState::Teleop);
+        let GateCommand::Teleop(t) = out.command else {
+            panic!("tick {i}: {out:?}")
+        };
+        assert!(t.psm2.is_none(), "only the teleoperated arm moves");
+        assert!(t.psm1.is_some());
+    }
+    let moved = crate::frames::translation_distance_m(
+        &f.robot.arms.psm1.measured_camera_from_tool,
+        &start,
+    );
+    assert!((moved - 0.010).abs() < 1e-6, "10 ticks at 1 mm: {moved}");
+    assert_eq!(f.robot.arms.psm2.measured_camera_from_tool, psm2_start);
+    assert!(f.has_event(|e| matches!(e, EventKind::TeleopStarted)));
+    // An early tick streams nothing.
+    let mut goal = teleop_goal(&f, ArmId::Psm1, 0.02);
+    goal.sampled_at = f.now().add_secs_f64(0.002);
+    f.teleop = Some(goal);
+    f.early = true;
+    assert_eq!(f.tick_after(0.002).command, GateCommand::None);
+    // The clutch released (goals stop): hold, back to Idle.
+    f.teleop = None;
+    let out = f.tick();
+    assert!(is_hold(&out));
+    assert_eq!(out.state, GateState::Idle);
+    assert!(f.has_event(|e| matches!(e, EventKind::TeleopStopped)));
+    // A stale goal moves nothing.
+    let mut stale = teleop_goal(&f, ArmId::Psm1, 0.02);
+    stale.sampled_at = f.now().add_secs_f64(-0.5);
+    f.teleop = Some(stale);
+    assert_eq!(f.tick().command, GateCommand::None);
+    assert_eq!(f.gate.state(), GateState::Idle);
+}
+
+/// Teleoperation stops at the workspace boundary and is ignored while a policy is armed.
+#[test]
+fn teleoperation_respects_the_workspace_and_the_armed_policy() {
+    let mut f = Fixture::new(SafetyConfig::default());
+    f.tick();
+    // PSM1 is at x = 30 mm; the workspace ends at 100 mm.
+    for _ in 0..200 {
+        f.teleop = Some(teleop_goal(&f, ArmId::Psm1, 0.2));
+        f.tick();
+    }
+    let x = f.robot.arms.psm1.measured_camera_from_tool.translation.x;
+    assert!(x <= 0.1 && x > 0.098, "{x}");
+    assert!(f.has_event(|e| matches!(e, EventKind::LimitHit { limit, .. } if limit.contains("workspace"))));
+    f.teleop = None;
+    f.tick();
+    f.requests.push(Request::Arm(policy()));
+    f.tick();
+    assert_eq!(f.gate.state(), GateState::Armed);
+    for _ in 0..5 {
+        f.teleop = Some(teleop_goal(&f, ArmId::Psm2, 0.01));
+        assert!(!matches!(f.tick().command, GateCommand::Teleop(_)));
+    }
+    let ignored = f
+        .events
+        .iter()
+        .filter(|e| matches!(&e.kind, EventKind::RequestIgnored { request, .. } if request == "teleop"))
+        .count();
+    assert_eq!(ignored, 1);
 }
