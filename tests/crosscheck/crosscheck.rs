@@ -25,7 +25,7 @@ use std::sync::Arc;
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use serde::Deserialize;
 use srt_core::execution::ensemble::{DEFAULT_ENSEMBLE_K, ensemble_arm};
-use srt_core::execution::{ChunkExecutor, ExecutionMode, TimedChunk};
+use srt_core::execution::{ChunkExecutor, ExecutionMode, PolicyId, TimedChunk};
 use srt_core::frames::{ArmId, ArmTarget, Bimanual, BimanualTarget, Pose, pose_from_parts};
 use srt_core::normalization::{ActionStats, DEFAULT_STD_FLOOR};
 use srt_core::representation::{
@@ -575,7 +575,9 @@ fn timed_chunk(chunk: &ExecutionChunkJson, sequence: usize, step_s: f64) -> Time
     TimedChunk {
         targets,
         observed_at,
-        anchor_measured_at: observed_at,
+        anchor_measured_at: Bimanual::new(observed_at, observed_at),
+        frames_span_s: 0.0,
+        policy: PolicyId(1),
         inferred_at: Timestamp::from_nanos(chunk.pushed_at_ns),
         step_s,
         sequence: sequence as u64,

@@ -52,6 +52,10 @@ impl<'a> StateBanner<'a> {
                 Some(reason) => (capitalised(&reason.to_string()), true),
                 None => ("Fault latched".to_owned(), true),
             },
+            GateState::Teleop => (
+                "Teleoperation: the clutch moves the arm, through the gate's limits".to_owned(),
+                false,
+            ),
         }
     }
 

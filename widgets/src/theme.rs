@@ -70,6 +70,8 @@ const IDLE: Color32 = Color32::from_rgb(98, 106, 117);
 const ARMED: Color32 = Color32::from_rgb(222, 156, 44);
 const RUNNING: Color32 = Color32::from_rgb(36, 140, 82);
 const HOLDING: Color32 = Color32::from_rgb(44, 104, 186);
+/// The operator moves an arm by hand: teal, apart from a policy's green.
+const TELEOP: Color32 = Color32::from_rgb(24, 128, 140);
 const FAULT: Color32 = Color32::from_rgb(190, 44, 40);
 
 /// PSM1's warm family along a chunk: yellow, orange, red.
@@ -94,6 +96,7 @@ pub const fn state_colour(state: GateState) -> Color32 {
         GateState::Running => RUNNING,
         GateState::Holding => HOLDING,
         GateState::Fault => FAULT,
+        GateState::Teleop => TELEOP,
     }
 }
 

@@ -37,6 +37,7 @@ fn snapshot(state: GateState) -> GateSnapshot {
         policy: None,
         deadman_held: false,
         deadman_sources: vec![],
+        awaiting_release: vec![],
     }
 }
 
@@ -133,6 +134,7 @@ fn banner_reads_state_and_reason() {
     let mut snap = snapshot(GateState::Holding);
     snap.policy = Some(srt_core::safety::PolicyInfo {
         name: "needle_pickup_act".into(),
+        id: srt_core::execution::PolicyId(0x5EED),
         representation: ActionRepresentation::HybridRelative,
         cameras: vec![],
     });

@@ -242,6 +242,7 @@ fn arm_panels() {
 fn policy_info() -> PolicyInfo {
     PolicyInfo {
         name: "needle_pickup_act_v3".into(),
+        id: srt_core::execution::PolicyId(0x5EED),
         representation: ActionRepresentation::HybridRelative,
         cameras: vec![CameraId::EndoscopeLeft, CameraId::WristPsm1],
     }
@@ -255,6 +256,7 @@ fn banner_snapshot(state: GateState) -> GateSnapshot {
         policy: Some(policy_info()),
         deadman_held: state == GateState::Running,
         deadman_sources: vec![],
+        awaiting_release: vec![],
     }
 }
 
@@ -290,6 +292,7 @@ fn banner_fault() {
         quantity: StepQuantity::Translation,
         value: 0.0042,
         limit: 0.002,
+        interval_s: 0.01,
     });
     banner("banner_fault", &snap);
 }
@@ -416,6 +419,7 @@ fn event_log() {
             at: at(12.002),
             kind: EventKind::Armed {
                 policy: "needle_pickup_act_v3".into(),
+                id: srt_core::execution::PolicyId(0x5EED),
                 representation: ActionRepresentation::HybridRelative,
             },
         },

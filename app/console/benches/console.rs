@@ -19,7 +19,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use srt_console::config::ConsoleConfig;
 use srt_console::control::{
-    self, ChunkMessage, ControlConfig, ControlHandles, ControlLoop, ControlMessage, ControlSnapshot,
+    self, ControlConfig, ControlHandles, ControlLoop, ControlMessage, ControlSnapshot,
 };
 use srt_console::gui::ConsoleApp;
 use srt_console::pipeline::Pipeline;
@@ -27,7 +27,7 @@ use srt_core::backend::{
     ArmCommand, ArmState, BackendError, RobotBackend, RobotCommand, RobotState,
 };
 use srt_core::camera::CameraId;
-use srt_core::execution::TimedChunk;
+use srt_core::execution::{PolicyId, TimedChunk};
 use srt_core::frames::{ArmTarget, Bimanual, BimanualTarget, Pose};
 use srt_core::representation::ActionRepresentation;
 use srt_core::safety::{DeadmanSample, DeadmanSource, GateState, PolicyInfo, Request};
@@ -61,6 +61,8 @@ fn poses() -> Bimanual<Pose> {
 }
 
 const JAW_RAD: f64 = 0.3;
+/// The fake policy's identity: the control loop executes only the armed policy's chunks.
+const BENCH_POLICY: PolicyId = PolicyId(0xBE4C);
 
 /// The first hold command at or after a time, lock-free. The control thread runs at
 /// real-time priority: a lock shared with the normal-priority bench thread could make it
@@ -213,14 +215,16 @@ fn bench_release(trials: usize) -> ReleaseResult {
                 for camera in CameraId::ALL {
                     handles.camera_times.record(camera, now);
                 }
-                handles.chunks.put(ChunkMessage::Chunk(TimedChunk {
+                handles.chunks.put(TimedChunk {
                     targets: Arc::clone(&targets),
                     observed_at: now,
-                    anchor_measured_at: now,
+                    anchor_measured_at: Bimanual::new(now, now),
+                    frames_span_s: 0.0,
+                    policy: BENCH_POLICY,
                     inferred_at: now,
                     step_s: 0.01,
                     sequence,
-                }));
+                });
                 sequence += 1;
                 while event_rx.try_recv().is_ok() {}
                 std::thread::sleep(Duration::from_millis(10));
@@ -251,6 +255,7 @@ fn bench_release(trials: usize) -> ReleaseResult {
     handles
         .send(ControlMessage::Gate(Request::Arm(PolicyInfo {
             name: "bench".to_owned(),
+            id: BENCH_POLICY,
             representation: ActionRepresentation::ToolCentric,
             cameras: CameraId::ALL.to_vec(),
         })))

@@ -184,7 +184,8 @@ pub struct ConsoleConfig {
     pub control: ControlSection,
     /// The deadman.
     pub deadman: DeadmanSection,
-    /// The safety limits (a complete table, or none for the defaults).
+    /// The safety limits (any subset of the table; missing fields take the core's defaults;
+    /// no table at all takes the console's, which allow the experts' faster wrist turns).
     pub safety: Option<SafetyConfig>,
     /// Policies.
     pub policies: PoliciesSection,
@@ -300,8 +301,9 @@ impl ConsoleConfig {
     pub fn safety_config(&self) -> SafetyConfig {
         let mut safety = self.safety.clone().unwrap_or_else(|| SafetyConfig {
             // The scripted experts turn the wrist at up to ~120 °/s (the needle hand-over);
-            // 2° per 10 ms keeps a margin above that, and above a tick running late.
+            // 200 °/s (2° per 10 ms) keeps a margin above that, and above a tick running late.
             max_step_rotation_rad: 0.035,
+            max_speed_rotation_rad_per_s: 3.5,
             ..SafetyConfig::default()
         });
         safety.control_period_s = 1.0 / self.control.rate_hz;

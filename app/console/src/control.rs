@@ -1,73 +1,61 @@
 //! The control loop: on its own named thread at 100 Hz by default, it reads the backend,
 //! runs chunk execution and the safety gate, and sends commands.
 //!
-//! It never waits on the GUI, inference, cameras or disk. Everything reaches it through a
-//! bounded channel (deadman samples and operator requests) or a latest-value slot (chunks,
-//! camera times); everything leaves through latest-value slots (the snapshot the GUI draws,
-//! query requests for inference) or a bounded channel it never blocks on (events, for the
-//! session log). [`ControlLoop::tick`] is the whole loop body, driven by an injected time, so
-//! every rule is testable with a manual clock; [`spawn`] runs it against a real one.
+//! It never waits on the GUI, inference, cameras or disk, and a steady Running tick
+//! allocates nothing. Everything reaches it through a bounded channel (deadman samples,
+//! operator requests, teleoperation goals), a latest-value slot it only `try_take`s (chunks),
+//! a failure queue nothing overwrites, or atomics (camera times); everything leaves through
+//! a snapshot slot it publishes into without waiting, a latest-value slot it only
+//! `try_put`s (query requests), a lock-free anchor history, or a bounded channel it never
+//! blocks on (events, for the session log). [`ControlLoop::tick`] is the whole loop body,
+//! driven by an injected time, so every rule is testable with a manual clock; [`spawn`]
+//! runs it against a real one, and stopping it always tells the arms to hold.
 
-use std::collections::VecDeque;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender, TrySendError};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::Duration;
 
 use srt_core::backend::{ArmCommand, RobotBackend, RobotCommand, RobotState};
+use srt_core::camera::CameraId;
 use srt_core::execution::{
     ChunkExecutor, ExecutedTarget, ExecutionError, ExecutionMode, TimedChunk,
 };
 use srt_core::frames::{ArmId, ArmTarget, BimanualTarget};
 use srt_core::safety::{
-    DeadmanSample, GateCommand, GateSnapshot, GateState, Request, SafetyConfig, SafetyEvent,
-    SafetyGate, TickInput,
+    DeadmanSample, GateCommand, GateSnapshot, GateState, Request, ResumeRamp, SafetyConfig,
+    SafetyEvent, SafetyGate, TickInput,
 };
 use srt_core::time::{Clock, Timestamp};
 use thiserror::Error;
 
-use crate::bus::{CameraTimes, Latest, StoppableThread, lock};
+pub use srt_core::safety::TeleopGoal;
+
+use crate::bus::{
+    AnchorHistory, AnchorWriter, CAMERA_COUNT, CameraTimes, FailureQueue, Latest, SnapshotReader,
+    SnapshotSlot, StoppableThread,
+};
 
 /// What the operator (through the GUI) or an input device sends the control loop.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ControlMessage {
     /// A reading of one deadman source (a heartbeat: send it at least every 50 ms while held).
     Deadman(DeadmanSample),
-    /// A safety request: arm, disarm, acknowledge, stop.
+    /// A safety request: arm, disarm, acknowledge, stop, an arm command.
     Gate(Request),
-    /// Enable or home an arm; refused while a policy is engaged.
+    /// Enable, disable or home an arm: passed to the gate as [`Request::ArmCommand`], which
+    /// refuses it unless Idle (so never while a policy is engaged or a fault is latched).
     Arm {
         /// The arm.
         arm: ArmId,
         /// [`ArmCommand::Enable`], [`ArmCommand::Home`] or [`ArmCommand::Disable`].
         command: ArmCommand,
     },
-    /// How chunks are executed from now on; refused while a policy is engaged.
+    /// How chunks are executed from now on; refused unless Idle.
     SetExecution(ExecutionMode),
-    /// Operator teleoperation goals (the simulator's stand-in for the master arms); obeyed
-    /// only while no policy is engaged.
+    /// Operator teleoperation goals (the simulator's stand-in for the master arms); the
+    /// gate streams them, step-limited and checked, only from Idle.
     Teleop(TeleopGoal),
-}
-
-/// Where teleoperation wants the tools, sampled by the GUI; stale goals are ignored, so a
-/// released clutch or a frozen GUI stops teleoperated motion by itself.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TeleopGoal {
-    /// The goal of each arm, absolute in the camera frame; `None` leaves the arm alone.
-    pub psm1: Option<ArmTarget>,
-    /// See `psm1`.
-    pub psm2: Option<ArmTarget>,
-    /// When it was sampled, on the control clock.
-    pub sampled_at: Timestamp,
-}
-
-/// A chunk from inference, or why there is none.
-#[derive(Debug, Clone, PartialEq)]
-pub enum ChunkMessage {
-    /// A decoded chunk.
-    Chunk(TimedChunk),
-    /// The policy pipeline failed (NaN output, decode error): the gate faults with this text.
-    Failed(String),
 }
 
 /// Why inference is being asked for a chunk.
@@ -108,8 +96,6 @@ pub struct ControlConfig {
     pub resume_ramp_s: f64,
     /// While Armed or Holding, how often a preview chunk is asked for, seconds (0: never).
     pub preview_period_s: f64,
-    /// Teleoperation goals older than this are ignored, seconds.
-    pub teleop_timeout_s: f64,
     /// Capacity of the message channel.
     pub message_capacity: usize,
     /// Capacity of the event channel to the session log.
@@ -129,7 +115,6 @@ impl Default for ControlConfig {
             execution: ExecutionMode::default(),
             resume_ramp_s: 0.3,
             preview_period_s: 0.25,
-            teleop_timeout_s: 0.1,
             message_capacity: 1024,
             event_capacity: 4096,
             history_len: 200,
@@ -159,62 +144,21 @@ pub enum ControlConfigError {
     },
 }
 
-/// Recent robot states, newest last, so inference can decode a chunk against the pose
-/// measured when its frames were captured.
-#[derive(Debug)]
-pub struct StateHistory {
-    states: Mutex<VecDeque<RobotState>>,
-    capacity: usize,
-}
-
-impl StateHistory {
-    /// Keeps at most `capacity` states.
-    pub fn new(capacity: usize) -> Self {
-        StateHistory {
-            states: Mutex::new(VecDeque::with_capacity(capacity)),
-            capacity: capacity.max(1),
-        }
-    }
-
-    fn push(&self, state: RobotState) {
-        let mut states = lock(&self.states);
-        if states.len() >= self.capacity {
-            states.pop_front();
-        }
-        states.push_back(state);
-    }
-
-    /// The state whose arms were measured closest to `at` (both arms are measured together
-    /// by every backend here, so PSM1's time stands for the state).
-    pub fn nearest(&self, at: Timestamp) -> Option<RobotState> {
-        let states = lock(&self.states);
-        states
-            .iter()
-            .min_by(|a, b| {
-                let da = a.arms.psm1.measured_at.seconds_since(at).abs();
-                let db = b.arms.psm1.measured_at.seconds_since(at).abs();
-                da.total_cmp(&db)
-            })
-            .cloned()
-    }
-
-    /// The newest state.
-    pub fn newest(&self) -> Option<RobotState> {
-        lock(&self.states).back().cloned()
-    }
-}
+/// Recent lateness samples kept in [`TickStats`].
+const LATENESS_SAMPLES: usize = 1000;
 
 /// Timing of the loop itself, for the GUI and the benchmarks.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TickStats {
     /// Scheduled ticks run.
     pub ticks: u64,
-    /// Extra ticks run at once because a deadman source reported a release.
+    /// Extra ticks run at once because a configured deadman source reported a release (or
+    /// a stop was asked); they may hold but never stream motion.
     pub early_ticks: u64,
     /// Ticks that started more than a period late (the schedule skipped ahead).
     pub overruns: u64,
     /// Lateness of recent scheduled ticks, seconds (up to 1000, oldest first).
-    pub recent_lateness_s: VecDeque<f64>,
+    pub recent_lateness_s: std::collections::VecDeque<f64>,
     /// The last tick's own duration, seconds.
     pub last_duration_s: f64,
     /// Whether the thread runs at real-time priority, or why not.
@@ -227,7 +171,7 @@ impl Default for TickStats {
             ticks: 0,
             early_ticks: 0,
             overruns: 0,
-            recent_lateness_s: VecDeque::new(),
+            recent_lateness_s: std::collections::VecDeque::with_capacity(LATENESS_SAMPLES),
             last_duration_s: 0.0,
             realtime: Err("not requested".to_owned()),
         }
@@ -238,6 +182,20 @@ impl TickStats {
     /// The `q` quantile of the recent lateness, seconds.
     pub fn lateness_quantile_s(&self, q: f64) -> f64 {
         crate::bus::quantile(self.recent_lateness_s.iter().copied(), q)
+    }
+
+    /// Copies `other` into `self`, reusing `self`'s buffers.
+    fn assign(&mut self, other: &TickStats) {
+        self.ticks = other.ticks;
+        self.early_ticks = other.early_ticks;
+        self.overruns = other.overruns;
+        self.recent_lateness_s.clear();
+        self.recent_lateness_s
+            .extend(other.recent_lateness_s.iter().copied());
+        self.last_duration_s = other.last_duration_s;
+        if self.realtime != other.realtime {
+            self.realtime.clone_from(&other.realtime);
+        }
     }
 }
 
@@ -250,7 +208,7 @@ pub enum SentCommand {
     Servo(BimanualTarget),
     /// A hold of both arms.
     Hold,
-    /// Teleoperation goals.
+    /// Teleoperation targets (the arms without one are left alone).
     Teleop,
 }
 
@@ -295,14 +253,16 @@ pub struct ControlHandles {
     /// Deadman samples and operator requests go in here (bounded; never block on it: use
     /// [`ControlHandles::send`]).
     pub messages: SyncSender<ControlMessage>,
-    /// Inference puts chunks here.
-    pub chunks: Arc<Latest<ChunkMessage>>,
+    /// Inference puts chunks here (the newest replaces an unread one).
+    pub chunks: Arc<Latest<TimedChunk>>,
+    /// Inference reports policy failures here: nothing overwrites them, every one faults.
+    pub failures: Arc<FailureQueue>,
     /// The camera thread records frame times here.
     pub camera_times: Arc<CameraTimes>,
     /// The newest snapshot for the GUI.
-    pub snapshot: Arc<Mutex<Arc<ControlSnapshot>>>,
-    /// Recent robot states, for anchoring chunks.
-    pub history: Arc<StateHistory>,
+    pub snapshot: SnapshotReader<ControlSnapshot>,
+    /// Recent measured poses per arm, for anchoring chunks (written lock-free by the loop).
+    pub history: Arc<AnchorHistory>,
     /// The newest query request, for inference.
     pub queries: Arc<Latest<QueryRequest>>,
 }
@@ -323,16 +283,8 @@ impl ControlHandles {
 
     /// The newest snapshot.
     pub fn snapshot(&self) -> Arc<ControlSnapshot> {
-        Arc::clone(&lock(&self.snapshot))
+        self.snapshot.latest()
     }
-}
-
-/// Where a blended (re)start is.
-#[derive(Debug, Clone, Copy)]
-struct Ramp {
-    from: BimanualTarget,
-    /// Set by the first candidate after the (re)start.
-    started_at: Option<Timestamp>,
 }
 
 /// The control loop's state; [`ControlLoop::tick`] is one iteration.
@@ -344,21 +296,32 @@ pub struct ControlLoop {
     messages: Receiver<ControlMessage>,
     events: SyncSender<SafetyEvent>,
     handles: ControlHandles,
+    /// The only writer of `handles.history`.
+    anchors: AnchorWriter,
+    /// The only writer of `handles.snapshot`.
+    snapshot: SnapshotSlot<ControlSnapshot>,
     robot: Option<RobotState>,
     backend_error: Option<String>,
-    ramp: Option<Ramp>,
+    ramp: Option<ResumeRamp>,
     running_time_s: f64,
     last_tick_at: Option<Timestamp>,
     last_preview_at: Option<Timestamp>,
     query_restart: bool,
+    /// A query request not yet handed over (the slot was busy): retried next tick.
+    query_pending: Option<QueryRequest>,
     teleop: Option<TeleopGoal>,
+    /// The hold sent last tick was refused by the backend.
+    hold_refused: bool,
     stats: TickStats,
     servo_commands: u64,
     hold_commands: u64,
     dropped_events: Arc<AtomicU64>,
+    stopped: bool,
     // Reused per tick.
     deadman: Vec<DeadmanSample>,
     requests: Vec<Request>,
+    approved: Vec<RobotCommand>,
+    camera_frames: [(CameraId, Timestamp); CAMERA_COUNT],
     /// Messages received between ticks (by the thread's early wake-up), handled next tick.
     pending: Vec<ControlMessage>,
 }
@@ -376,7 +339,6 @@ fn validate(config: &ControlConfig) -> Result<(), ControlConfigError> {
         }
     };
     positive("period_s", config.period_s)?;
-    positive("teleop_timeout_s", config.teleop_timeout_s)?;
     for (field, value) in [
         ("resume_ramp_s", config.resume_ramp_s),
         ("preview_period_s", config.preview_period_s),
@@ -393,10 +355,17 @@ fn validate(config: &ControlConfig) -> Result<(), ControlConfigError> {
         return Err(ControlConfigError::Field {
             field: "period_s",
             value: config.period_s,
-            expected: "equal to the safety limits' control_period_s (the per-step limits are per period)",
+            expected: "equal to the safety limits' control_period_s (at most one motion command per period)",
         });
     }
     Ok(())
+}
+
+fn measured_target(robot: &RobotState) -> BimanualTarget {
+    robot
+        .arms
+        .as_ref()
+        .map(|_, a| ArmTarget::new(a.measured_camera_from_tool, a.measured_jaw_rad))
 }
 
 impl ControlLoop {
@@ -408,7 +377,9 @@ impl ControlLoop {
     ) -> Result<(ControlLoop, ControlHandles), ControlConfigError> {
         validate(&config)?;
         let gate = SafetyGate::new(config.safety.clone())?;
-        let executor = ChunkExecutor::new(config.execution)?;
+        let mut executor = ChunkExecutor::new(config.execution)?;
+        // An ensemble never leans on a chunk the gate would refuse as too old.
+        executor.set_max_age_s(config.safety.max_chunk_age_s);
         let (tx, rx) = mpsc::sync_channel(config.message_capacity.max(16));
         let snapshot = ControlSnapshot {
             at: Timestamp::ZERO,
@@ -417,7 +388,7 @@ impl ControlLoop {
             backend: backend.name().to_owned(),
             backend_error: None,
             executing: None,
-            chunks: Vec::new(),
+            chunks: Vec::with_capacity(64),
             running_time_s: 0.0,
             execution: config.execution,
             last_sent: SentCommand::Nothing,
@@ -427,12 +398,15 @@ impl ControlLoop {
             stats: TickStats::default(),
             dropped_events: 0,
         };
+        let anchors = AnchorWriter::new(config.history_len);
+        let snapshot = SnapshotSlot::new(snapshot);
         let handles = ControlHandles {
             messages: tx,
             chunks: Arc::new(Latest::new()),
+            failures: Arc::new(FailureQueue::new(64)),
             camera_times: Arc::new(CameraTimes::default()),
-            snapshot: Arc::new(Mutex::new(Arc::new(snapshot))),
-            history: Arc::new(StateHistory::new(config.history_len)),
+            snapshot: snapshot.reader(),
+            history: anchors.history(),
             queries: Arc::new(Latest::new()),
         };
         let control = ControlLoop {
@@ -442,6 +416,8 @@ impl ControlLoop {
             messages: rx,
             events,
             handles: handles.clone(),
+            anchors,
+            snapshot,
             robot: None,
             backend_error: None,
             ramp: None,
@@ -449,14 +425,19 @@ impl ControlLoop {
             last_tick_at: None,
             last_preview_at: None,
             query_restart: true,
+            query_pending: None,
             teleop: None,
+            hold_refused: false,
             stats: TickStats::default(),
             servo_commands: 0,
             hold_commands: 0,
             dropped_events: Arc::new(AtomicU64::new(0)),
-            deadman: Vec::new(),
-            requests: Vec::new(),
-            pending: Vec::new(),
+            stopped: false,
+            deadman: Vec::with_capacity(64),
+            requests: Vec::with_capacity(16),
+            approved: Vec::with_capacity(8),
+            camera_frames: [(CameraId::EndoscopeLeft, Timestamp::ZERO); CAMERA_COUNT],
+            pending: Vec::with_capacity(64),
             config,
         };
         Ok((control, handles))
@@ -465,13 +446,6 @@ impl ControlLoop {
     /// The gate's state.
     pub fn state(&self) -> GateState {
         self.gate.state()
-    }
-
-    fn engaged(&self) -> bool {
-        matches!(
-            self.gate.state(),
-            GateState::Armed | GateState::Running | GateState::Holding
-        )
     }
 
     fn emit(&mut self, event: SafetyEvent) {
@@ -491,20 +465,34 @@ impl ControlLoop {
         });
     }
 
-    fn send_all(&mut self, now: Timestamp, command: impl Fn(ArmId) -> ArmCommand) {
-        for arm in ArmId::ALL {
-            if let Err(e) = self.backend.send(RobotCommand {
-                arm,
-                command: command(arm),
-            }) {
-                // Reported once per change; the gate faults on what the backend then reports.
+    /// Sends one command; `false` if the backend refused it (reported once per change).
+    fn send_one(&mut self, now: Timestamp, command: RobotCommand) -> bool {
+        match self.backend.send(command) {
+            Ok(()) => true,
+            Err(e) => {
+                // The gate faults on what the backend then reports (or retries a hold).
                 let text = e.to_string();
                 if self.backend_error.as_deref() != Some(text.as_str()) {
-                    self.note(now, "send", text.clone());
+                    self.note(now, command.command.name(), text.clone());
                     self.backend_error = Some(text);
                 }
+                false
             }
         }
+    }
+
+    fn send_all(&mut self, now: Timestamp, command: impl Fn(ArmId) -> ArmCommand) -> bool {
+        let mut all = true;
+        for arm in ArmId::ALL {
+            all &= self.send_one(
+                now,
+                RobotCommand {
+                    arm,
+                    command: command(arm),
+                },
+            );
+        }
+        all
     }
 
     fn handle_message(&mut self, now: Timestamp, message: ControlMessage) {
@@ -512,35 +500,22 @@ impl ControlLoop {
             ControlMessage::Deadman(sample) => self.deadman.push(sample),
             ControlMessage::Gate(request) => self.requests.push(request),
             ControlMessage::Arm { arm, command } => {
-                if self.engaged() {
-                    self.note(
-                        now,
-                        command.name(),
-                        format!(
-                            "{arm} cannot be commanded while a policy is {}; disarm first",
-                            self.gate.state()
-                        ),
-                    );
-                } else if matches!(command, ArmCommand::ServoCp { .. } | ArmCommand::Hold) {
-                    self.note(
-                        now,
-                        command.name(),
-                        "motion goes through the gate".to_owned(),
-                    );
-                } else if let Err(e) = self.backend.send(RobotCommand { arm, command }) {
-                    self.note(now, command.name(), e.to_string());
-                }
+                self.requests.push(Request::ArmCommand { arm, command });
             }
             ControlMessage::SetExecution(mode) => {
-                if self.engaged() {
+                if !matches!(self.gate.state(), GateState::Idle | GateState::Disconnected) {
                     self.note(
                         now,
                         "set execution",
-                        "the execution mode is fixed while a policy is engaged".to_owned(),
+                        format!(
+                            "the execution mode changes only in Idle; the state is {}",
+                            self.gate.state()
+                        ),
                     );
                 } else {
                     match ChunkExecutor::new(mode) {
-                        Ok(executor) => {
+                        Ok(mut executor) => {
+                            executor.set_max_age_s(self.config.safety.max_chunk_age_s);
                             self.executor = executor;
                             self.config.execution = mode;
                         }
@@ -552,15 +527,25 @@ impl ControlLoop {
         }
     }
 
+    /// Whether `message` must be acted on at once: a release of a configured deadman source,
+    /// or a stop.
+    fn is_urgent(&self, message: &ControlMessage) -> bool {
+        match message {
+            ControlMessage::Deadman(DeadmanSample {
+                held: false,
+                source,
+                ..
+            }) => self.config.safety.deadman_sources.contains(source),
+            ControlMessage::Gate(Request::EmergencyStop) => true,
+            _ => false,
+        }
+    }
+
     /// Takes one message if one is waiting (used by the thread to wake early on a release).
     fn receive_between_ticks(&mut self, timeout: Duration) -> Option<bool> {
         match self.messages.recv_timeout(timeout) {
             Ok(message) => {
-                let urgent = matches!(
-                    &message,
-                    ControlMessage::Deadman(DeadmanSample { held: false, .. })
-                        | ControlMessage::Gate(Request::EmergencyStop)
-                );
+                let urgent = self.is_urgent(&message);
                 self.pending.push(message);
                 Some(urgent)
             }
@@ -568,13 +553,22 @@ impl ControlLoop {
         }
     }
 
-    /// One iteration at `now`: read, decide, send, publish.
+    /// One scheduled iteration at `now`: read, decide, send, publish.
     pub fn tick(&mut self, now: Timestamp) -> GateState {
+        self.tick_as(now, true)
+    }
+
+    /// One iteration at `now`; `scheduled` is false for a tick run early on an urgent
+    /// message, which may hold but never streams motion.
+    pub fn tick_as(&mut self, now: Timestamp, scheduled: bool) -> GateState {
         // 1. The robot.
         match self.backend.latest_state() {
             Ok(Some(state)) => {
-                self.handles.history.push(state.clone());
-                self.robot = Some(state);
+                self.anchors.push(&state);
+                match self.robot.as_mut() {
+                    Some(robot) => robot.clone_from(&state),
+                    None => self.robot = Some(state),
+                }
                 self.backend_error = None;
             }
             Ok(None) => {}
@@ -590,27 +584,33 @@ impl ControlLoop {
         // 2. Messages.
         self.deadman.clear();
         self.requests.clear();
-        let pending = std::mem::take(&mut self.pending);
-        for message in pending {
+        let mut pending = std::mem::take(&mut self.pending);
+        for message in pending.drain(..) {
             self.handle_message(now, message);
         }
+        self.pending = pending;
         while let Ok(message) = self.messages.try_recv() {
             self.handle_message(now, message);
         }
 
-        // 3. Chunks from inference: executed only while Running (others were previews).
-        let mut policy_error = None;
-        match self.handles.chunks.take() {
-            Some(ChunkMessage::Chunk(chunk)) => {
-                if self.gate.state() == GateState::Running
-                    && let Err(e) = self.executor.push(chunk)
+        // 3. From inference: a failure (never overwritten) and the newest chunk, executed
+        // only while Running and only if the armed policy made it (others were previews).
+        let policy_error = self.handles.failures.try_pop();
+        if let Some(chunk) = self.handles.chunks.try_take() {
+            let armed = self.gate.policy().map(|p| p.id);
+            if self.gate.state() == GateState::Running {
+                if Some(chunk.policy) != armed {
+                    let text = format!(
+                        "chunk {} was made by policy {}, not the armed one",
+                        chunk.sequence, chunk.policy
+                    );
+                    self.note(now, "execute chunk", text);
+                } else if let Err(e) = self.executor.push(chunk)
                     && !matches!(e, ExecutionError::ObservedBeforeReset { .. })
                 {
                     self.note(now, "execute chunk", e.to_string());
                 }
             }
-            Some(ChunkMessage::Failed(detail)) => policy_error = Some(detail),
-            None => {}
         }
 
         // 4. The candidate, blended in after a (re)start.
@@ -620,48 +620,40 @@ impl ControlLoop {
             None
         };
         if let (Some(c), Some(ramp)) = (candidate.as_mut(), self.ramp.as_mut()) {
-            let started = *ramp.started_at.get_or_insert(now);
-            let alpha = if self.config.resume_ramp_s > 0.0 {
-                (now.seconds_since(started) / self.config.resume_ramp_s).clamp(0.0, 1.0)
-            } else {
-                1.0
-            };
-            // Smoothstep: zero velocity at both ends of the blend.
-            let s = alpha * alpha * (3.0 - 2.0 * alpha);
-            c.target = ramp.from.interpolate(&c.target, s);
-            if alpha >= 1.0 {
+            let (blended, done) = ramp.apply(now, &c.target);
+            c.target = blended;
+            if done {
                 self.ramp = None;
             }
         }
 
         // 5. The gate.
-        let camera_frames = self.handles.camera_times.all();
-        let robot = self.robot.clone();
+        let frames = self.handles.camera_times.fill(&mut self.camera_frames);
         let requests = std::mem::take(&mut self.requests);
         let output = self.gate.tick(&TickInput {
             now,
-            robot: robot.as_ref(),
+            robot: self.robot.as_ref(),
             deadman: &self.deadman,
-            camera_frames: &camera_frames,
+            camera_frames: &self.camera_frames[..frames],
             candidate: candidate.as_ref(),
             policy_error: policy_error.as_deref(),
             requests: &requests,
+            teleop: self.teleop.as_ref(),
+            scheduled,
+            hold_refused: self.hold_refused,
         });
         self.requests = requests;
         if output.reset_execution {
             self.executor.reset_since(now);
-            self.ramp = robot.as_ref().map(|r| Ramp {
-                from: r
-                    .arms
-                    .as_ref()
-                    .map(|_, a| ArmTarget::new(a.measured_camera_from_tool, a.measured_jaw_rad)),
-                started_at: None,
-            });
+            self.ramp = self
+                .robot
+                .as_ref()
+                .map(|r| ResumeRamp::new(measured_target(r), self.config.resume_ramp_s));
             self.query_restart = true;
         }
-        if matches!(
+        if !matches!(
             output.state,
-            GateState::Idle | GateState::Disconnected | GateState::Fault
+            GateState::Armed | GateState::Running | GateState::Holding
         ) {
             self.running_time_s = 0.0;
             self.ramp = None;
@@ -670,8 +662,15 @@ impl ControlLoop {
             }
         }
 
-        // 6. Send.
+        // 6. Send: the arm commands the gate approved, then its motion decision.
+        self.approved.clear();
+        self.approved.extend_from_slice(self.gate.approved_commands());
+        for i in 0..self.approved.len() {
+            let command = self.approved[i];
+            self.send_one(now, command);
+        }
         let mut teleop_active = false;
+        self.hold_refused = false;
         let (sent, executing) = match output.command {
             GateCommand::Servo(target) => {
                 self.send_all(now, |arm| ArmCommand::ServoCp {
@@ -681,22 +680,30 @@ impl ControlLoop {
                 self.servo_commands += 1;
                 (SentCommand::Servo(target), candidate)
             }
+            GateCommand::Teleop(targets) => {
+                for arm in ArmId::ALL {
+                    if let Some(t) = targets.get(arm) {
+                        self.send_one(
+                            now,
+                            RobotCommand {
+                                arm,
+                                command: ArmCommand::ServoCp {
+                                    camera_from_tool: t.camera_from_tool,
+                                    jaw_rad: t.jaw_rad,
+                                },
+                            },
+                        );
+                    }
+                }
+                teleop_active = true;
+                (SentCommand::Teleop, None)
+            }
             GateCommand::Hold(_) => {
-                self.send_all(now, |_| ArmCommand::Hold);
+                self.hold_refused = !self.send_all(now, |_| ArmCommand::Hold);
                 self.hold_commands += 1;
                 (SentCommand::Hold, None)
             }
-            GateCommand::None => {
-                if output.state == GateState::Idle {
-                    teleop_active = self.teleoperate(now);
-                }
-                let sent = if teleop_active {
-                    SentCommand::Teleop
-                } else {
-                    SentCommand::Nothing
-                };
-                (sent, None)
-            }
+            GateCommand::None => (SentCommand::Nothing, None),
         };
 
         // 7. Time and queries.
@@ -721,72 +728,51 @@ impl ControlLoop {
             }
             _ => {}
         }
+        if let Some(query) = self.query_pending.take()
+            && let Err(query) = self.handles.queries.try_put(query)
+        {
+            self.query_pending = Some(query);
+        }
 
         // 8. Events and the snapshot.
-        let events: Vec<SafetyEvent> = self.gate.drain_events().collect();
-        for event in events {
-            self.emit(event);
-        }
+        self.emit_gate_events();
         self.publish(now, sent, executing, teleop_active);
         output.state
     }
 
+    fn emit_gate_events(&mut self) {
+        let events = &self.events;
+        let dropped = &self.dropped_events;
+        for event in self.gate.drain_events() {
+            if events.try_send(event).is_err() {
+                dropped.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+
+    /// Stops: the gate logs it and the arms are told to hold, whatever the state. Called
+    /// when the thread stops (a task switch, shutdown); ticking after it does nothing.
+    pub fn shutdown(&mut self, now: Timestamp) {
+        if self.stopped {
+            return;
+        }
+        self.stopped = true;
+        let _hold = self.gate.shutdown(now, self.robot.as_ref());
+        self.send_all(now, |_| ArmCommand::Hold);
+        self.hold_commands += 1;
+        self.emit_gate_events();
+        self.publish(now, SentCommand::Hold, None, false);
+    }
+
     fn request_query(&mut self, now: Timestamp, purpose: QueryPurpose) {
-        self.handles.queries.put(QueryRequest {
+        // Replaces a request still waiting for the slot: only the newest matters.
+        self.query_pending = Some(QueryRequest {
             requested_at: now,
             running_time_s: self.running_time_s,
             purpose,
-            restart: std::mem::take(&mut self.query_restart),
+            restart: std::mem::take(&mut self.query_restart)
+                || self.query_pending.is_some_and(|q| q.restart),
         });
-    }
-
-    /// Streams fresh teleoperation goals, each step limited to the gate's per-step limits.
-    fn teleoperate(&mut self, now: Timestamp) -> bool {
-        let Some(goal) = self.teleop else {
-            return false;
-        };
-        let age_s = now.seconds_since(goal.sampled_at);
-        if !(age_s >= -0.002 && age_s <= self.config.teleop_timeout_s) {
-            return false;
-        }
-        let Some(robot) = self.robot.as_ref() else {
-            return false;
-        };
-        let safety = &self.config.safety;
-        let mut commands = Vec::with_capacity(2);
-        for (arm, wanted) in [(ArmId::Psm1, goal.psm1), (ArmId::Psm2, goal.psm2)] {
-            let Some(wanted) = wanted else { continue };
-            let state = robot.arms.get(arm);
-            if !state.is_ready() || !wanted.is_finite() {
-                continue;
-            }
-            let from = ArmTarget::new(
-                state
-                    .setpoint_camera_from_tool
-                    .unwrap_or(state.measured_camera_from_tool),
-                state.measured_jaw_rad,
-            );
-            let limited = limit_step(&from, &wanted, safety);
-            if safety
-                .workspace
-                .contains(&limited.camera_from_tool.translation.vector.into())
-            {
-                commands.push((arm, limited));
-            }
-        }
-        let moved = !commands.is_empty();
-        for (arm, target) in commands {
-            if let Err(e) = self.backend.send(RobotCommand {
-                arm,
-                command: ArmCommand::ServoCp {
-                    camera_from_tool: target.camera_from_tool,
-                    jaw_rad: target.jaw_rad,
-                },
-            }) {
-                self.note(now, "teleop", e.to_string());
-            }
-        }
-        moved
     }
 
     fn publish(
@@ -796,52 +782,51 @@ impl ControlLoop {
         executing: Option<ExecutedTarget>,
         teleop_active: bool,
     ) {
-        let snapshot = ControlSnapshot {
-            at: now,
-            gate: self.gate.snapshot(now),
-            robot: self.robot.clone(),
-            backend: self.backend.name().to_owned(),
-            backend_error: self.backend_error.clone(),
-            executing,
-            chunks: self.executor.chunks().cloned().collect(),
-            running_time_s: self.running_time_s,
-            execution: self.config.execution,
-            last_sent: sent,
-            servo_commands: self.servo_commands,
-            hold_commands: self.hold_commands,
-            teleop_active,
-            stats: self.stats.clone(),
-            dropped_events: self.dropped_events.load(Ordering::Relaxed),
-        };
-        *lock(&self.handles.snapshot) = Arc::new(snapshot);
+        let gate = &self.gate;
+        let backend = self.backend.name();
+        let robot = &self.robot;
+        let backend_error = &self.backend_error;
+        let executor = &self.executor;
+        let stats = &self.stats;
+        let execution = self.config.execution;
+        let (running_time_s, servo_commands, hold_commands) =
+            (self.running_time_s, self.servo_commands, self.hold_commands);
+        let dropped_events = self.dropped_events.load(Ordering::Relaxed);
+        // In place, into a buffer no reader holds: no allocation, never waiting on a reader.
+        // A swap deferred last tick (a reader held the slot's lock) goes out first.
+        self.snapshot.flush();
+        self.snapshot.publish(|s| {
+            // `s` holds an older snapshot: every field is overwritten.
+            s.at = now;
+            gate.write_snapshot(now, &mut s.gate);
+            if s.backend != backend {
+                backend.clone_into(&mut s.backend);
+            }
+            if let (Some(to), Some(from)) = (s.robot.as_mut(), robot.as_ref()) {
+                to.clone_from(from);
+            } else {
+                s.robot.clone_from(robot);
+            }
+            if &s.backend_error != backend_error {
+                s.backend_error.clone_from(backend_error);
+            }
+            s.executing = executing;
+            s.chunks.clear();
+            s.chunks.extend(executor.chunks().cloned());
+            s.running_time_s = running_time_s;
+            s.execution = execution;
+            s.last_sent = sent;
+            s.servo_commands = servo_commands;
+            s.hold_commands = hold_commands;
+            s.teleop_active = teleop_active;
+            s.stats.assign(stats);
+            s.dropped_events = dropped_events;
+        });
     }
 }
 
-/// `wanted`, moved toward from `from` by at most one control period's limits.
-fn limit_step(from: &ArmTarget, wanted: &ArmTarget, safety: &SafetyConfig) -> ArmTarget {
-    let translation =
-        srt_core::frames::translation_distance_m(&from.camera_from_tool, &wanted.camera_from_tool);
-    let rotation =
-        srt_core::frames::rotation_distance_rad(&from.camera_from_tool, &wanted.camera_from_tool);
-    let jaw = (wanted.jaw_rad - from.jaw_rad).abs();
-    let mut alpha: f64 = 1.0;
-    if translation > safety.max_step_translation_m {
-        alpha = alpha.min(safety.max_step_translation_m / translation);
-    }
-    if rotation > safety.max_step_rotation_rad {
-        alpha = alpha.min(safety.max_step_rotation_rad / rotation);
-    }
-    let mut target = from.interpolate(wanted, alpha);
-    if jaw > safety.max_step_jaw_rad {
-        target.jaw_rad =
-            from.jaw_rad + (wanted.jaw_rad - from.jaw_rad).signum() * safety.max_step_jaw_rad;
-    }
-    let [lo, hi] = safety.jaw_range_rad;
-    target.jaw_rad = target.jaw_rad.clamp(lo, hi);
-    target
-}
-
-/// The running control thread (`stop` stops the loop, which drops the backend, and waits).
+/// The running control thread (`stop` stops the loop, which holds the arms and drops the
+/// backend, and waits).
 pub type ControlThread = StoppableThread;
 
 /// Puts the calling thread on the FIFO real-time policy (priority 60 of 1–99: above every
@@ -861,7 +846,8 @@ fn raise_to_realtime() -> Result<(), String> {
 
 /// Runs `control` on the thread `srt-control`, ticking every period of `clock`. Between
 /// ticks it waits on its message channel, so a deadman release (or a stop) is acted on at
-/// once instead of at the next tick.
+/// once — with a hold, never with motion — instead of at the next tick. When stopped, it
+/// tells the arms to hold and logs it.
 pub fn spawn(mut control: ControlLoop, clock: Arc<dyn Clock>) -> std::io::Result<ControlThread> {
     StoppableThread::spawn("srt-control", move |thread_stop| {
         if control.config.realtime {
@@ -877,18 +863,18 @@ pub fn spawn(mut control: ControlLoop, clock: Arc<dyn Clock>) -> std::io::Result
                 let wait = Duration::from_secs_f64(remaining_s.min(0.005));
                 if control.receive_between_ticks(wait) == Some(true) {
                     let started = clock.now();
-                    control.tick(started);
+                    control.tick_as(started, false);
                     control.stats.early_ticks += 1;
                     control.stats.last_duration_s = clock.now().seconds_since(started);
                 }
                 continue;
             }
             let lateness_s = -remaining_s;
-            control.tick(now);
+            control.tick_as(now, true);
             let stats = &mut control.stats;
             stats.ticks += 1;
             stats.last_duration_s = clock.now().seconds_since(now);
-            if stats.recent_lateness_s.len() >= 1000 {
+            if stats.recent_lateness_s.len() >= LATENESS_SAMPLES {
                 stats.recent_lateness_s.pop_front();
             }
             stats.recent_lateness_s.push_back(lateness_s);
@@ -900,6 +886,7 @@ pub fn spawn(mut control: ControlLoop, clock: Arc<dyn Clock>) -> std::io::Result
                 next = now.add_secs_f64(period_s);
             }
         }
+        control.shutdown(clock.now());
     })
 }
 
@@ -907,11 +894,14 @@ pub fn spawn(mut control: ControlLoop, clock: Arc<dyn Clock>) -> std::io::Result
 mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
     use super::*;
+    use crate::bus::lock;
     use srt_core::backend::{ArmState, BackendError};
-    use srt_core::camera::CameraId;
+    use srt_core::execution::PolicyId;
     use srt_core::frames::{Bimanual, Pose};
     use srt_core::representation::ActionRepresentation;
     use srt_core::safety::{DeadmanSource, PolicyInfo};
+
+    const TEST_POLICY: PolicyId = PolicyId(0x7E57);
 
     /// A robot whose tools sit where the last servo goal put them, measured at every poll.
     #[derive(Clone, Default)]
@@ -1016,14 +1006,16 @@ mod tests {
                     })
                 })
                 .collect();
-            self.handles.chunks.put(ChunkMessage::Chunk(TimedChunk {
+            self.handles.chunks.put(TimedChunk {
                 targets: targets.into(),
                 observed_at: self.t,
-                anchor_measured_at: self.t,
+                anchor_measured_at: Bimanual::new(self.t, self.t),
+                frames_span_s: 0.0,
+                policy: TEST_POLICY,
                 inferred_at: self.t,
                 step_s: 0.01,
                 sequence: 0,
-            }));
+            });
         }
         fn servos(&self) -> usize {
             lock(&self.fake.sent)
@@ -1038,6 +1030,7 @@ mod tests {
             self.tick(Some(false));
             self.send(ControlMessage::Gate(Request::Arm(PolicyInfo {
                 name: "test".to_owned(),
+                id: TEST_POLICY,
                 representation: ActionRepresentation::HybridRelative,
                 cameras: CameraId::ALL.to_vec(),
             })));
@@ -1103,14 +1096,16 @@ mod tests {
                 })
             })
             .collect();
-        rig.handles.chunks.put(ChunkMessage::Chunk(TimedChunk {
+        rig.handles.chunks.put(TimedChunk {
             targets: ahead.into(),
             observed_at: rig.t,
-            anchor_measured_at: rig.t,
+            anchor_measured_at: Bimanual::new(rig.t, rig.t),
+            frames_span_s: 0.0,
+            policy: TEST_POLICY,
             inferred_at: rig.t,
             step_s: 0.01,
             sequence: 9,
-        }));
+        });
         let before = rig.servos();
         rig.tick(Some(true));
         assert_eq!(rig.servos(), before + 2, "both arms commanded");
@@ -1136,9 +1131,9 @@ mod tests {
     fn a_policy_failure_faults_with_its_reason() {
         let mut rig = Rig::new();
         rig.run();
-        rig.handles.chunks.put(ChunkMessage::Failed(
-            "output step 3 entry 7 is NaN".to_owned(),
-        ));
+        rig.handles
+            .failures
+            .push("output step 3 entry 7 is NaN".to_owned());
         assert_eq!(rig.tick(Some(true)), GateState::Fault);
         let s = rig.handles.snapshot();
         assert!(

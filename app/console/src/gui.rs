@@ -291,12 +291,31 @@ impl ConsoleApp {
         }
     }
 
-    fn poll_switch(&mut self) {
+    /// Swaps in a pipeline built for a new task, only while the current one is Idle (or
+    /// has no robot): a task switch never tears down a pipeline that is moving the robot.
+    /// Stopping the old pipeline holds its arms and logs it (the control loop's last act).
+    fn poll_switch(&mut self, state: GateState) {
         let Some(rx) = &self.switching else { return };
         match rx.try_recv() {
             Ok(Ok(pipeline)) => {
+                if !task_switch_allowed(state) {
+                    self.log.note(format!(
+                        "task switch to {} cancelled: the console is {state}",
+                        pipeline.task.id()
+                    ));
+                    self.task = self.pipeline.as_ref().map_or(self.task, |p| p.task);
+                    let _ = std::thread::Builder::new()
+                        .name("srt-pipeline-drop".to_owned())
+                        .spawn(move || drop(pipeline));
+                    self.switching = None;
+                    return;
+                }
                 *crate::bus::lock(&self.gamepad_sink) = Some(pipeline.control.clone());
                 if let Some(old) = self.pipeline.replace(pipeline) {
+                    self.log.note(format!(
+                        "stopping the {} pipeline (its arms hold)",
+                        old.task.id()
+                    ));
                     // Joining the old threads may take a query's time: not on the GUI thread.
                     let _ = std::thread::Builder::new()
                         .name("srt-pipeline-drop".to_owned())
@@ -357,7 +376,6 @@ impl ConsoleApp {
             theme::apply(ui.ctx());
             self.themed = true;
         }
-        self.poll_switch();
         // Live video: always draw the next frame.
         ui.ctx().request_repaint();
         self.upload_textures(ui);
@@ -372,10 +390,8 @@ impl ConsoleApp {
         let state = snapshot
             .as_ref()
             .map_or(GateState::Disconnected, |s| s.gate.state);
-        let engaged = matches!(
-            state,
-            GateState::Armed | GateState::Running | GateState::Holding
-        );
+        self.poll_switch(state);
+        let engaged = state.policy_engaged();
         self.sync_policy(engaged);
 
         // The keyboard deadman: the space bar, unless a text field has the keyboard.
@@ -463,7 +479,8 @@ impl ConsoleApp {
         let pad_on = pad.connected.is_some() && pad.clutch;
         let stick = |v: f32| if pad_on { f64::from(v) } else { 0.0 };
         let input = TeleopInput {
-            clutch: state == GateState::Idle && (key(Key::C) || drag != egui::Vec2::ZERO || pad_on),
+            clutch: matches!(state, GateState::Idle | GateState::Teleop)
+                && (key(Key::C) || drag != egui::Vec2::ZERO || pad_on),
             // Sticks: the left moves in the image (its y is up, the camera's y is down), the
             // right's vertical moves in and out.
             velocity: [
@@ -543,6 +560,19 @@ impl ConsoleApp {
             ui.separator();
             DeadmanIndicator::new(&snapshot.gate.deadman_sources, snapshot.gate.deadman_held)
                 .ui(ui);
+            if !snapshot.gate.awaiting_release.is_empty() {
+                let names: Vec<&str> = snapshot
+                    .gate
+                    .awaiting_release
+                    .iter()
+                    .map(|s| s.label())
+                    .collect();
+                // A lost heartbeat never resumes by itself: say what the surgeon must do.
+                ui.colored_label(
+                    theme::WARNING,
+                    format!("heartbeat lost ({}): release and press again", names.join(", ")),
+                );
+            }
             ui.separator();
             HoldButton::new(&mut self.on_screen_held)
                 .size(vec2(180.0, 44.0))
@@ -563,8 +593,9 @@ impl ConsoleApp {
         ui.heading("Setup");
         let labels: Vec<String> = TASKS.iter().map(|t| t.label().to_owned()).collect();
         let mut task_index = TASKS.iter().position(|t| *t == self.task).unwrap_or(0);
-        let lock_task = if engaged {
-            Some("disarm to change the task")
+        let state = snapshot.map_or(GateState::Disconnected, |s| s.gate.state);
+        let lock_task = if !task_switch_allowed(state) {
+            Some("the task changes only in Idle: disarm, acknowledge or let go of the clutch")
         } else if self.switching.is_some() {
             Some("building the scene…")
         } else {
@@ -575,7 +606,7 @@ impl ConsoleApp {
             .ui(ui);
         if let Some(task) = TASKS.get(task_index).copied()
             && task != self.task
-            && !engaged
+            && task_switch_allowed(state)
         {
             self.switch_task(task);
         }
@@ -951,4 +982,9 @@ impl eframe::App for ConsoleApp {
     fn ui(&mut self, ui: &mut Ui, _frame: &mut eframe::Frame) {
         ConsoleApp::ui(self, ui);
     }
+}
+
+/// Tasks change only where nothing moves: Idle, or no robot at all.
+fn task_switch_allowed(state: GateState) -> bool {
+    matches!(state, GateState::Idle | GateState::Disconnected)
 }

@@ -20,8 +20,8 @@ use std::time::Duration;
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 use srt_core::camera::{CameraFrame, CameraId};
-use srt_core::execution::{ExecutionMode, TimedChunk};
-use srt_core::frames::BimanualTarget;
+use srt_core::execution::{ExecutionMode, PolicyId, TimedChunk, check_timing};
+use srt_core::frames::{Bimanual, BimanualTarget};
 use srt_core::representation::ActionRepresentation;
 use srt_core::safety::PolicyInfo;
 use srt_core::time::{Clock, Timestamp};
@@ -34,7 +34,7 @@ use srt_sim::tasks::{Task, TaskSpec};
 
 use crate::bus::{Latest, StoppableThread, lock, quantile};
 use crate::cameras::Feeds;
-use crate::control::{ChunkMessage, ControlHandles, QueryPurpose, QueryRequest};
+use crate::control::{ControlHandles, QueryPurpose, QueryRequest};
 
 /// Which policy to load.
 #[derive(Debug, Clone, PartialEq)]
@@ -155,6 +155,12 @@ pub struct InferenceContext {
     pub ddim_steps: u32,
     /// The control clock.
     pub clock: Arc<dyn Clock>,
+    /// A query whose frames were captured further apart than this is refused, seconds
+    /// (the gate's `max_frame_skew_s`).
+    pub max_frame_skew_s: f64,
+    /// The gate's chunk age limit, seconds: a policy whose chunks cannot be executed
+    /// within it is refused at load, with the reason.
+    pub max_chunk_age_s: f64,
 }
 
 enum Runner {
@@ -232,7 +238,7 @@ fn run(
     status: &Mutex<InferenceStatus>,
     stop: &AtomicBool,
 ) {
-    let mut runner: Option<Runner> = None;
+    let mut runner: Option<(Runner, PolicyId)> = None;
     let mut sequence = 0_u64;
     let mut durations_ms: VecDeque<f64> = VecDeque::new();
     let queries: &Latest<QueryRequest> = &context.control.queries;
@@ -240,7 +246,8 @@ fn run(
         match commands.try_recv() {
             Ok(Command::Load(source)) => {
                 runner = None;
-                let loaded = load(context, &source);
+                let loaded = load(context, &source)
+                    .and_then(|(r, d)| check_executable(context, &d).map(|()| (r, d)));
                 let mut s = lock(status);
                 s.loading = None;
                 s.latest = None;
@@ -250,9 +257,9 @@ fn run(
                 s.latency = Latency::default();
                 match loaded {
                     Ok((r, description)) => {
+                        runner = Some((r, description.info.id));
                         s.loaded = Some(description);
                         s.rejected = None;
-                        runner = Some(r);
                     }
                     Err(reason) => {
                         s.loaded = None;
@@ -275,9 +282,11 @@ fn run(
             std::thread::sleep(Duration::from_millis(2));
             continue;
         };
-        let Some(r) = runner.as_mut() else { continue };
+        let Some((r, id)) = runner.as_mut() else {
+            continue;
+        };
         let started = context.clock.now();
-        let outcome = query(context, r, &request, sequence);
+        let outcome = query(context, r, *id, &request, sequence);
         let finished = context.clock.now();
         match outcome {
             Outcome::Chunk(chunk, phase) => {
@@ -292,7 +301,7 @@ fn run(
                     observed_at: chunk.observed_at,
                     purpose: request.purpose,
                 };
-                context.control.chunks.put(ChunkMessage::Chunk(chunk));
+                context.control.chunks.put(chunk);
                 let mut s = lock(status);
                 s.latency = Latency {
                     median_ms: quantile(durations_ms.iter().copied(), 0.5),
@@ -315,10 +324,8 @@ fn run(
                 std::thread::sleep(Duration::from_millis(5));
             }
             Outcome::Failed(why) => {
-                context
-                    .control
-                    .chunks
-                    .put(ChunkMessage::Failed(why.clone()));
+                // Its own queue: a good chunk after it can never replace it.
+                context.control.failures.push(why.clone());
                 lock(status).waiting_for = Some(why);
             }
         }
@@ -341,9 +348,16 @@ fn load(
             let config = ScriptedPolicyConfig::default();
             let policy = ScriptedPolicy::new(&spec, context.seed, *representation, config)
                 .map_err(|e| e.to_string())?;
+            let id = PolicyId::of(&[
+                b"scripted expert",
+                context.task.id().as_bytes(),
+                &context.seed.to_le_bytes(),
+                representation.to_string().as_bytes(),
+            ]);
             let description = PolicyDescription {
                 info: PolicyInfo {
                     name: format!("scripted {} expert", context.task.id()),
+                    id,
                     representation: *representation,
                     cameras: CameraId::ALL.to_vec(),
                 },
@@ -410,9 +424,12 @@ fn load(
                     provenance.push((label.to_owned(), value));
                 }
             }
+            let id = bundle_id(dir)?;
+            provenance.push(("id".to_owned(), id.to_string()));
             let description = PolicyDescription {
                 info: PolicyInfo {
                     name: m.name.clone(),
+                    id,
                     representation: m.action.representation,
                     cameras: cameras.clone(),
                 },
@@ -447,9 +464,46 @@ fn load(
     }
 }
 
+/// A bundle's identity: the hash of every file in its directory (name and content), in
+/// name order, so a retrained or edited bundle is another policy.
+fn bundle_id(dir: &std::path::Path) -> Result<PolicyId, String> {
+    let read_dir = |e: std::io::Error| format!("{}: cannot read the bundle: {e}", dir.display());
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(read_dir)?
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .filter(|p| p.is_file())
+        .collect();
+    files.sort();
+    let mut parts: Vec<Vec<u8>> = Vec::with_capacity(files.len() * 2);
+    for file in &files {
+        let name = file.file_name().map(|n| n.to_string_lossy().into_owned());
+        parts.push(name.unwrap_or_default().into_bytes());
+        parts.push(std::fs::read(file).map_err(read_dir)?);
+    }
+    let refs: Vec<&[u8]> = parts.iter().map(Vec::as_slice).collect();
+    Ok(PolicyId::of(&refs))
+}
+
+/// Refuses a policy whose chunks the gate could not execute within its chunk age limit.
+fn check_executable(context: &InferenceContext, d: &PolicyDescription) -> Result<(), String> {
+    // A typical query on this console: the scripted expert's rollout or a tiny bundle.
+    let expected_latency_s = 0.05;
+    check_timing(
+        d.execution,
+        1.0 / d.fps,
+        d.chunk_len,
+        context.max_chunk_age_s,
+        expected_latency_s,
+    )
+    .map(|_| ())
+    .map_err(|e| format!("`{}` cannot be armed: {e}", d.info.name))
+}
+
 fn query(
     context: &InferenceContext,
     runner: &mut Runner,
+    id: PolicyId,
     request: &QueryRequest,
     sequence: u64,
 ) -> Outcome {
@@ -478,7 +532,10 @@ fn query(
                     TimedChunk {
                         targets: chunk.targets.into(),
                         observed_at: measured_at,
-                        anchor_measured_at: measured_at,
+                        anchor_measured_at: Bimanual::new(measured_at, measured_at),
+                        // One snapshot of the simulator: no frames to be apart.
+                        frames_span_s: 0.0,
+                        policy: id,
                         inferred_at: context.clock.now(),
                         step_s: policy.step_s(),
                         sequence,
@@ -500,7 +557,21 @@ fn query(
                 .map(|f| f.captured_at)
                 .min()
                 .unwrap_or(Timestamp::ZERO);
-            let Some(anchor) = context.control.history.nearest(observed_at) else {
+            let newest = frames
+                .iter()
+                .map(|f| f.captured_at)
+                .max()
+                .unwrap_or(Timestamp::ZERO);
+            let frames_span_s = newest.seconds_since(observed_at);
+            if frames_span_s > context.max_frame_skew_s {
+                return Outcome::Waiting(format!(
+                    "the newest frames were captured {:.0} ms apart (limit {:.0} ms)",
+                    frames_span_s * 1e3,
+                    context.max_frame_skew_s * 1e3
+                ));
+            }
+            // Each arm against its OWN state measured nearest the capture time.
+            let Some(anchor) = context.control.history.nearest_both(observed_at) else {
                 return Outcome::Waiting("no robot state yet".to_owned());
             };
             let refs: Vec<Option<&CameraFrame>> = frames.iter().map(Some).collect();
@@ -516,7 +587,7 @@ fn query(
             {
                 return Outcome::Failed(e.to_string());
             }
-            let poses = anchor.measured_poses();
+            let poses = anchor.map(|_, a| a.camera_from_tool);
             if let Err(e) = b.bundle.decode(&b.normalized, &poses, &mut b.targets) {
                 return Outcome::Failed(e.to_string());
             }
@@ -524,7 +595,9 @@ fn query(
                 TimedChunk {
                     targets: b.targets.clone().into(),
                     observed_at,
-                    anchor_measured_at: anchor.arms.psm1.measured_at,
+                    anchor_measured_at: anchor.map(|_, a| a.measured_at),
+                    frames_span_s,
+                    policy: id,
                     inferred_at: context.clock.now(),
                     step_s: 1.0 / b.bundle.manifest().action.fps,
                     sequence,

@@ -171,7 +171,7 @@ impl Pipeline {
             ..ControlConfig::default()
         };
         let (control_loop, control) =
-            ControlLoop::new(backend, control_config, settings.events.clone())?;
+            ControlLoop::new(backend, control_config.clone(), settings.events.clone())?;
         let feeds = Arc::new(Feeds::default());
         let camera_thread = cameras::spawn(
             sources,
@@ -201,6 +201,8 @@ impl Pipeline {
             runtime: runtime_options(config),
             ddim_steps: config.policies.ddim_steps,
             clock: Arc::clone(&settings.clock),
+            max_frame_skew_s: control_config.safety.max_frame_skew_s,
+            max_chunk_age_s: control_config.safety.max_chunk_age_s,
         })
         .map_err(|source| PipelineError::Thread {
             what: "inference",
@@ -217,7 +219,7 @@ impl Pipeline {
         })
     }
 
-    /// Stops every thread.
+    /// Stops every thread. The control loop's last act is a hold of both arms, logged.
     pub fn stop(&mut self) {
         self.inference.stop();
         self.control_thread.stop();

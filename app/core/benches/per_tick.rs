@@ -10,7 +10,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{UnitQuaternion, Vector3};
 use srt_core::backend::{ArmState, RobotState};
 use srt_core::camera::CameraId;
-use srt_core::execution::{ChunkExecutor, ExecutionMode, TimedChunk};
+use srt_core::execution::{ChunkExecutor, ExecutionMode, PolicyId, TimedChunk};
 use srt_core::frames::{ArmId, ArmTarget, Bimanual, BimanualTarget, Pose, pose_from_parts};
 use srt_core::representation::{
     ActionRepresentation, ActionVector, decode_chunk_into, encode_chunk_into,
@@ -54,7 +54,9 @@ fn full_ensemble() -> (ChunkExecutor, Timestamp) {
         ex.push(TimedChunk {
             targets: chunk_targets(q),
             observed_at: t,
-            anchor_measured_at: t,
+            anchor_measured_at: Bimanual::new(t, t),
+            frames_span_s: 0.0,
+            policy: PolicyId(1),
             inferred_at: t,
             step_s: STEP_S,
             sequence: q as u64,
@@ -81,6 +83,7 @@ fn running_gate(now: Timestamp, measured: &BimanualTarget) -> SafetyGate {
     let mut gate = SafetyGate::new(SafetyConfig::default()).unwrap();
     let policy = PolicyInfo {
         name: "bench".into(),
+        id: PolicyId(1),
         representation: ActionRepresentation::HybridRelative,
         cameras: CameraId::ALL.to_vec(),
     };
@@ -100,6 +103,9 @@ fn running_gate(now: Timestamp, measured: &BimanualTarget) -> SafetyGate {
             candidate: None,
             policy_error: None,
             requests,
+            teleop: None,
+            scheduled: true,
+            hold_refused: false,
         })
     };
     tick(now.add_secs_f64(-0.03), false, &[]);
@@ -149,13 +155,16 @@ fn benches(c: &mut Criterion) {
         candidate: Some(&candidate),
         policy_error: None,
         requests: &[],
+        teleop: None,
+        scheduled: true,
+        hold_refused: false,
     };
     // The ensemble's oldest chunk is observed long before the gate's resume, which would make
     // it stale: re-stamp the candidate as observed now, so the tick streams.
     let mut fresh = candidate;
     fresh.newest_observed_at = now;
     fresh.oldest_observed_at = now;
-    fresh.newest_anchor_measured_at = now;
+    fresh.max_anchor_skew_s = 0.0;
     let input = TickInput {
         candidate: Some(&fresh),
         ..input

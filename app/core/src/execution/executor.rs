@@ -162,6 +162,85 @@ pub struct ExecutedTarget {
     pub contributing_chunks: usize,
 }
 
+/// A policy's chunks cannot be executed under the gate's chunk age limit.
+#[derive(Debug, Clone, PartialEq, Error)]
+#[error("{0}")]
+pub struct TimingError(pub String);
+
+/// How a policy's chunks will be executed under the chunk age limit, or why they cannot.
+///
+/// The gate executes no chunk observed longer ago than `max_chunk_age_s`, and the executor
+/// leaves such chunks out of an ensemble. So:
+/// - with temporal ensembling the policy is queried every `step_s`, and a chunk contributes
+///   until it is `max_chunk_age_s` old or runs out of steps: at most
+///   `min(chunk_len, ⌊max_chunk_age_s / step_s⌋)` chunks are averaged, and a new chunk must
+///   arrive (`step_s` plus the query latency after the last) before the newest expires;
+/// - with a receding horizon of `n` steps a chunk is executed until `n · step_s` after its
+///   observation, plus the next query's latency, all of which must be within the limit.
+///
+/// Returns the number of chunks an ensemble averages (1 for a receding horizon).
+pub fn check_timing(
+    mode: ExecutionMode,
+    step_s: f64,
+    chunk_len: usize,
+    max_chunk_age_s: f64,
+    latency_s: f64,
+) -> Result<usize, TimingError> {
+    if !(step_s.is_finite() && step_s > 0.0) || chunk_len == 0 {
+        return Err(TimingError(format!(
+            "a chunk of {chunk_len} steps of {step_s} s cannot be executed"
+        )));
+    }
+    let latency_s = if latency_s.is_finite() {
+        latency_s.max(0.0)
+    } else {
+        0.0
+    };
+    let ms = |s: f64| s * 1e3;
+    match mode {
+        ExecutionMode::TemporalEnsembling { .. } => {
+            let newest_oldest_s = step_s + latency_s;
+            if newest_oldest_s > max_chunk_age_s {
+                return Err(TimingError(format!(
+                    "temporal ensembling queries every {:.0} ms; with {:.0} ms of inference the \
+                     newest chunk is up to {:.0} ms old when the next arrives, over the \
+                     {:.0} ms chunk age limit (safety.max_chunk_age_s): the robot would hold \
+                     between chunks. Raise the limit or use a faster policy",
+                    ms(step_s),
+                    ms(latency_s),
+                    ms(newest_oldest_s),
+                    ms(max_chunk_age_s)
+                )));
+            }
+            let by_age = (max_chunk_age_s / step_s).floor() as usize;
+            Ok(by_age.clamp(1, chunk_len))
+        }
+        ExecutionMode::RecedingHorizon { execute_steps } => {
+            if execute_steps > chunk_len {
+                return Err(TimingError(format!(
+                    "a receding horizon of {execute_steps} steps is longer than the \
+                     {chunk_len}-step chunk"
+                )));
+            }
+            let oldest_s = execute_steps as f64 * step_s + latency_s;
+            if oldest_s > max_chunk_age_s {
+                return Err(TimingError(format!(
+                    "a receding horizon of {execute_steps} steps of {:.0} ms executes each \
+                     chunk until it is {:.0} ms old (with {:.0} ms of inference), over the \
+                     {:.0} ms chunk age limit (safety.max_chunk_age_s). Execute at most {} \
+                     steps, or raise the limit",
+                    ms(step_s),
+                    ms(oldest_s),
+                    ms(latency_s),
+                    ms(max_chunk_age_s),
+                    ((max_chunk_age_s - latency_s) / step_s).floor().max(0.0)
+                )));
+            }
+            Ok(1)
+        }
+    }
+}
+
 /// Chunks older than this many chunk lengths are dropped even if a clock jump kept them.
 const MAX_QUEUED_CHUNKS: usize = 256;
 
@@ -714,6 +793,20 @@ mod tests {
         ex.push(chunk(0, 0.0, 0.1, &[0.0; 20])).unwrap();
         assert!(ex.target_at(at(0.45)).is_some());
         assert!(ex.target_at(at(0.55)).is_none());
+    }
+
+    #[test]
+    fn timing_is_checked_against_the_age_limit_with_an_explanation() {
+        let ens = ExecutionMode::TemporalEnsembling { k: 0.01 };
+        // ACT in the paper: 100 steps; at 30 Hz and a 0.5 s limit, 15 chunks are averaged.
+        assert_eq!(check_timing(ens, 1.0 / 30.0, 100, 0.5, 0.05), Ok(15));
+        let e = check_timing(ens, 0.5, 100, 0.5, 0.1).unwrap_err();
+        assert!(e.0.contains("max_chunk_age_s") && e.0.contains("600 ms"), "{e}");
+        let rh = ExecutionMode::RecedingHorizon { execute_steps: 8 };
+        assert_eq!(check_timing(rh, 0.05, 32, 0.5, 0.05), Ok(1));
+        let e = check_timing(rh, 0.1, 32, 0.5, 0.05).unwrap_err();
+        assert!(e.0.contains("Execute at most 4 steps"), "{e}");
+        assert!(check_timing(rh, 0.01, 4, 0.5, 0.0).is_err());
     }
 
     #[test]

@@ -11,4 +11,5 @@ mod executor;
 
 pub use executor::{
     ChunkExecutor, ExecutedTarget, ExecutionError, ExecutionMode, PolicyId, TimedChunk,
+    TimingError, check_timing,
 };
