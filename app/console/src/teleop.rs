@@ -5,7 +5,9 @@
 //! This module turns operator input into goals; the control loop obeys them only while no
 //! policy is engaged, and moves at most one step limit per tick toward them. Engaging the
 //! clutch starts the goal at the measured pose, so the tool never jumps; releasing it stops
-//! the goals, and a stale goal moves nothing.
+//! the goals, and a stale goal moves nothing. The goal belongs to the arm it was engaged
+//! on: selecting the other arm with the clutch held drops it and engages the newly selected
+//! arm at that arm's own measured pose, so one arm never steps toward the other's tool.
 
 use nalgebra::Vector3;
 use srt_core::backend::RobotState;
@@ -49,16 +51,18 @@ pub struct TeleopInput {
     pub jaw: f64,
 }
 
-/// The goal being built for one arm.
+/// The goal being built for the selected arm.
 #[derive(Debug, Clone, Default)]
 pub struct Teleop {
-    goal: Option<ArmTarget>,
+    /// The engaged arm and its goal, which started at that arm's measured pose.
+    goal: Option<(ArmId, ArmTarget)>,
     last_at: Option<Timestamp>,
 }
 
 impl Teleop {
     /// Folds in one frame of input for `arm` at `now`; returns the goal to send, if the
-    /// clutch is held and the arm's state is known.
+    /// clutch is held and the arm's state is known. If the clutch was engaged on the other
+    /// arm, that arm's goal is dropped and `arm` is engaged at its own measured pose.
     pub fn update(
         &mut self,
         arm: ArmId,
@@ -75,14 +79,19 @@ impl Teleop {
             self.release();
             return None;
         }
+        if self.goal.is_some_and(|(engaged, _)| engaged != arm) {
+            // The selection changed with the clutch held: the old arm's goal means nothing
+            // for this one (it began at the other tool), so engage afresh.
+            self.release();
+        }
         let dt_s = self
             .last_at
             .map_or(0.0, |t| now.seconds_since(t).clamp(0.0, 0.1));
         self.last_at = Some(now);
         // Engaging starts at the measured pose.
-        let goal = self.goal.get_or_insert(ArmTarget::new(
-            state.measured_camera_from_tool,
-            state.measured_jaw_rad,
+        let (_, goal) = self.goal.get_or_insert((
+            arm,
+            ArmTarget::new(state.measured_camera_from_tool, state.measured_jaw_rad),
         ));
         let clamp = |v: f64| {
             if v.is_finite() {
@@ -126,6 +135,11 @@ impl Teleop {
     /// Whether the clutch is engaged.
     pub fn engaged(&self) -> bool {
         self.goal.is_some()
+    }
+
+    /// The arm the clutch is engaged on, if it is.
+    pub fn engaged_arm(&self) -> Option<ArmId> {
+        self.goal.map(|(arm, _)| arm)
     }
 }
 
@@ -251,5 +265,55 @@ mod tests {
         assert!((p.y - 0.002).abs() < 1e-9, "{p}");
         assert!((p.x - 0.01).abs() < 1e-12, "{p}");
         assert!(t.update(ArmId::Psm1, &input, &speeds, None, t0).is_none());
+    }
+
+    #[test]
+    fn switching_the_arm_engages_the_new_arm_from_its_own_pose() {
+        let mut t = Teleop::default();
+        let speeds = TeleopSpeeds::default();
+        let t0 = Timestamp::from_secs_f64(1.0);
+        let r = robot(t0);
+        let held = TeleopInput {
+            clutch: true,
+            velocity: [1.0, 0.0, 0.0],
+            ..TeleopInput::default()
+        };
+        // The clutch held on PSM1 for a few frames, moving it +x.
+        for k in 0..5 {
+            let g = t
+                .update(
+                    ArmId::Psm1,
+                    &held,
+                    &speeds,
+                    Some(&r),
+                    t0.add_secs_f64(0.02 * f64::from(k)),
+                )
+                .unwrap();
+            assert!(g.psm2.is_none());
+        }
+        // Pressing 2 (or the picker) with the clutch still held.
+        let switched = t
+            .update(ArmId::Psm2, &held, &speeds, Some(&r), t0.add_secs_f64(0.1))
+            .unwrap();
+        assert!(switched.psm1.is_none(), "{switched:?}");
+        let g = switched.psm2.unwrap();
+        let psm2_measured = Pose::translation(-0.01, 0.0, 0.1);
+        let d = translation_distance_m(&g.camera_from_tool, &psm2_measured);
+        assert!(
+            d < 1e-12,
+            "PSM2's first goal is {d} m from PSM2's measured pose: {:?}",
+            g.camera_from_tool.translation.vector
+        );
+        assert_eq!(t.engaged_arm(), Some(ArmId::Psm2));
+        // Back to PSM1: PSM1's old goal was dropped, it re-engages at its measured pose.
+        let back = t
+            .update(ArmId::Psm1, &held, &speeds, Some(&r), t0.add_secs_f64(0.12))
+            .unwrap();
+        assert!(back.psm2.is_none());
+        let d = translation_distance_m(
+            &back.psm1.unwrap().camera_from_tool,
+            &Pose::translation(0.01, 0.0, 0.1),
+        );
+        assert!(d < 1e-12, "PSM1 re-engaged {d} m from its measured pose");
     }
 }
