@@ -250,10 +250,26 @@ struct HeadlessReport {
     queries: u64,
     control_ticks: u64,
     control_p99_lateness_ms: f64,
-    /// The scripted expert's newest rollout, through the task's detector.
+    /// The scripted expert's newest rollout, through the task's detector: a prediction of
+    /// what executing its newest chunk (often a preview) would achieve, not the live scene.
     task_detail: Option<String>,
     task_done: Option<bool>,
+    /// The task's detector on the live simulator's scene at the end of the run (a snapshot
+    /// taken after inference stopped); `None`: the simulator sent no snapshot.
+    live_task_success: Option<bool>,
+    live_task_detail: Option<String>,
     session_log: Option<String>,
+}
+
+/// The task's detector on the live simulation, now: stops inference (so it takes no
+/// snapshot meant for this), then asks the simulator for a copy of itself.
+fn live_task_success(pipeline: &mut Pipeline) -> Option<srt_sim::tasks::SuccessReport> {
+    pipeline.inference.stop();
+    let snapshots = pipeline.snapshots.as_ref()?;
+    // One requested before inference stopped may be waiting: take it, then ask anew.
+    let _ = snapshots.take();
+    snapshots.request();
+    wait_for(Duration::from_secs(1), || snapshots.take()).map(|(sim, _)| sim.success())
 }
 
 fn wait_for<T>(timeout: Duration, mut f: impl FnMut() -> Option<T>) -> Option<T> {
@@ -296,7 +312,7 @@ fn headless(
             args.duration_s
         );
     }
-    let pipeline = Pipeline::start_simulator(settings, task)?;
+    let mut pipeline = Pipeline::start_simulator(settings, task)?;
     let source = match args.policy.as_deref() {
         None | Some("scripted") => PolicySource::Scripted {
             representation: settings.config.console.representation,
@@ -406,6 +422,7 @@ fn headless(
         }
     };
     let p99 = s.stats.lateness_quantile_s(0.99);
+    let live = live_task_success(&mut pipeline);
     let report = HeadlessReport {
         task: task.id().to_owned(),
         policy: loaded.info.name.clone(),
@@ -424,6 +441,8 @@ fn headless(
         control_p99_lateness_ms: p99 * 1e3,
         task_detail: status.task_report.as_ref().map(|r| r.detail.clone()),
         task_done: status.task_report.as_ref().map(|r| r.success),
+        live_task_success: live.as_ref().map(|r| r.success),
+        live_task_detail: live.map(|r| r.detail),
         session_log: log.path().map(|p| p.display().to_string()),
     };
     drop(pipeline);

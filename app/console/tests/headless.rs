@@ -35,17 +35,18 @@ fn the_binary_runs_the_console_headless_and_the_robot_moves() {
     let report: serde_json::Value = serde_json::from_str(&stdout)
         .unwrap_or_else(|e| panic!("no report ({e}): {stdout}\nstderr: {stderr}"));
     assert_eq!(report["reached_running"], true, "{report}");
-    if !out.status.success() {
-        // On a starved 2-core machine the gate may fault (stale robot state): that must be
-        // a named fault in the report, never a crash.
-        assert!(
-            report["fault"].is_string(),
-            "exit {:?}: {stderr}",
-            out.status
-        );
-        assert!(stderr.contains("fault"), "{stderr}");
-        return;
-    }
+    // The run must succeed: a fault (stale robot state, a step limit, anything) fails the
+    // test, with the gate's reason.
+    assert!(
+        report["fault"].is_null(),
+        "the run faulted: {}\nreport: {report}\nstderr: {stderr}",
+        report["fault"]
+    );
+    assert!(
+        out.status.success(),
+        "exit {:?}\nreport: {report}\nstderr: {stderr}",
+        out.status
+    );
     assert!(report["servo_commands"].as_u64().unwrap() > 100, "{report}");
     let moved =
         report["psm1_moved_mm"].as_f64().unwrap() + report["psm2_moved_mm"].as_f64().unwrap();
@@ -95,7 +96,10 @@ fn a_bad_flag_or_config_is_a_clear_error_not_a_panic() {
 
 /// The paper's result, in the console itself: on a robot whose absolute kinematics are off
 /// (the `uncalibrated` preset), the scripted policy lifts the tissue in the tool-centric
-/// representation and misses it in the camera-centric one, on the same scene.
+/// representation and misses it in the camera-centric one, on the same scene. Success is
+/// the task's detector on the live simulator at the end of the run (`live_task_success`),
+/// not the scripted expert's predicted rollout (`task_done`), and camera-centric must
+/// actually run (reach Running and stream servo commands) and miss, not fault early.
 #[test]
 fn camera_centric_fails_and_tool_centric_succeeds_on_the_same_scene() {
     let tmp = temp_dir("srt-reps-");
@@ -126,15 +130,34 @@ fn camera_centric_fails_and_tool_centric_succeeds_on_the_same_scene() {
             .output()
             .unwrap();
         let stdout = String::from_utf8_lossy(&out.stdout);
-        serde_json::from_str(&stdout).unwrap_or_else(|e| {
-            panic!(
-                "{representation}: no report ({e}): {stdout}\n{}",
-                String::from_utf8_lossy(&out.stderr)
-            )
-        })
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        let report: serde_json::Value = serde_json::from_str(&stdout)
+            .unwrap_or_else(|e| panic!("{representation}: no report ({e}): {stdout}\n{stderr}"));
+        assert_eq!(
+            report["reached_running"], true,
+            "{representation}: never ran: {report}\n{stderr}"
+        );
+        assert!(
+            report["fault"].is_null(),
+            "{representation}: faulted: {}\nreport: {report}\nstderr: {stderr}",
+            report["fault"]
+        );
+        // 5 s of servo commands at 100 Hz at least: the policy ran, it did not stop early.
+        let servos = report["servo_commands"].as_u64().unwrap_or(0);
+        assert!(
+            servos > 500,
+            "{representation}: only {servos} servo commands: {report}"
+        );
+        report
     };
     let relative = run("tool_centric");
-    assert_eq!(relative["task_done"], true, "tool-centric: {relative}");
+    assert_eq!(
+        relative["live_task_success"], true,
+        "tool-centric, the live scene's detector: {relative}"
+    );
     let absolute = run("camera_centric");
-    assert_eq!(absolute["task_done"], false, "camera-centric: {absolute}");
+    assert_eq!(
+        absolute["live_task_success"], false,
+        "camera-centric, the live scene's detector: {absolute}"
+    );
 }
