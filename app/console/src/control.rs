@@ -310,6 +310,8 @@ pub struct ControlLoop {
     /// A query request not yet handed over (the slot was busy): retried next tick.
     query_pending: Option<QueryRequest>,
     teleop: Option<TeleopGoal>,
+    /// A teleop goal was refused (not Idle) and that was logged.
+    teleop_refusal_logged: bool,
     /// The hold sent last tick was refused by the backend.
     hold_refused: bool,
     stats: TickStats,
@@ -427,6 +429,7 @@ impl ControlLoop {
             query_restart: true,
             query_pending: None,
             teleop: None,
+            teleop_refusal_logged: false,
             hold_refused: false,
             stats: TickStats::default(),
             servo_commands: 0,
@@ -523,7 +526,24 @@ impl ControlLoop {
                     }
                 }
             }
-            ControlMessage::Teleop(goal) => self.teleop = Some(goal),
+            ControlMessage::Teleop(goal) => {
+                // Refused, not kept: a goal made while a policy was engaged must not move the
+                // arm once it is disarmed (the clutch re-sends fresh goals every frame).
+                if matches!(self.gate.state(), GateState::Idle | GateState::Teleop) {
+                    self.teleop = Some(goal);
+                    self.teleop_refusal_logged = false;
+                } else {
+                    self.teleop = None;
+                    if !self.teleop_refusal_logged {
+                        self.teleop_refusal_logged = true;
+                        let reason = format!(
+                            "teleoperation only from Idle; the state is {}",
+                            self.gate.state()
+                        );
+                        self.note(now, "teleop", reason);
+                    }
+                }
+            }
         }
     }
 
@@ -895,6 +915,7 @@ mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
     use super::*;
     use crate::bus::lock;
+    use std::sync::Mutex;
     use srt_core::backend::{ArmState, BackendError};
     use srt_core::execution::PolicyId;
     use srt_core::frames::{Bimanual, Pose};
@@ -909,6 +930,27 @@ mod tests {
         sent: Arc<Mutex<Vec<RobotCommand>>>,
         pose: Arc<Mutex<Option<Bimanual<Pose>>>>,
         now: Arc<Mutex<Timestamp>>,
+        /// A real clock for the thread tests; `None`: the time in `now`.
+        clock: Option<Arc<dyn Clock>>,
+        /// When each servo command arrived, on `clock` (or `now`), with its arm.
+        servo_at: Arc<Mutex<Vec<(ArmId, Timestamp)>>>,
+    }
+
+    impl Fake {
+        fn time(&self) -> Timestamp {
+            self.clock
+                .as_ref()
+                .map_or_else(|| *lock(&self.now), |c| c.now())
+        }
+        /// Where the tools are.
+        fn measured(&self) -> Bimanual<Pose> {
+            lock(&self.pose).unwrap_or_else(|| {
+                Bimanual::new(
+                    Pose::translation(0.01, 0.0, 0.1),
+                    Pose::translation(-0.01, 0.0, 0.1),
+                )
+            })
+        }
     }
 
     impl RobotBackend for Fake {
@@ -916,13 +958,8 @@ mod tests {
             "fake"
         }
         fn latest_state(&mut self) -> Result<Option<RobotState>, BackendError> {
-            let now = *lock(&self.now);
-            let pose = lock(&self.pose).unwrap_or_else(|| {
-                Bimanual::new(
-                    Pose::translation(0.01, 0.0, 0.1),
-                    Pose::translation(-0.01, 0.0, 0.1),
-                )
-            });
+            let now = self.time();
+            let pose = self.measured();
             Ok(Some(RobotState {
                 arms: pose.map(|_, p| ArmState::ready(p, 0.3, now)),
                 received_at: now,
@@ -943,6 +980,9 @@ mod tests {
                 });
                 *p.get_mut(command.arm) = camera_from_tool;
                 *pose = Some(p);
+                drop(pose);
+                let at = self.time();
+                lock(&self.servo_at).push((command.arm, at));
             }
             lock(&self.sent).push(command);
             Ok(())
@@ -1025,6 +1065,30 @@ mod tests {
         }
         fn last(&self) -> Option<ArmCommand> {
             lock(&self.fake.sent).last().map(|c| c.command)
+        }
+        /// A fresh teleop goal 5 mm off the path of [`Rig::chunk`] (+y; chunks move along
+        /// +x at y = 0) for both arms.
+        fn teleop_goal_off_path(&self) -> TeleopGoal {
+            let measured = self.fake.measured();
+            let off = |p: &Pose| ArmTarget::new(Pose::translation(0.0, 0.005, 0.0) * p, 0.3);
+            TeleopGoal {
+                psm1: Some(off(&measured.psm1)),
+                psm2: Some(off(&measured.psm2)),
+                sampled_at: self.t.add_secs_f64(0.01),
+            }
+        }
+        /// Servo commands sent from index `since` on that left y = 0, with their y.
+        fn servos_off_path(&self, since: usize) -> Vec<(ArmId, f64)> {
+            lock(&self.fake.sent)[since..]
+                .iter()
+                .filter_map(|c| match c.command {
+                    ArmCommand::ServoCp {
+                        camera_from_tool, ..
+                    } => Some((c.arm, camera_from_tool.translation.vector.y)),
+                    _ => None,
+                })
+                .filter(|(_, y)| y.abs() > 1e-9)
+                .collect()
         }
         fn arm(&mut self) {
             self.tick(Some(false));
@@ -1164,6 +1228,53 @@ mod tests {
                 .any(|c| c.command == ArmCommand::Home),
             "homing reached the robot while running"
         );
+        // A teleop goal 5 mm off the chunk's path: while Running, only the chunk's targets
+        // reach the robot.
+        let sent = lock(&rig.fake.sent).len();
+        for _ in 0..5 {
+            rig.send(ControlMessage::Teleop(rig.teleop_goal_off_path()));
+            rig.chunk(0.0003);
+            assert_eq!(rig.tick(Some(true)), GateState::Running);
+        }
+        let off = rig.servos_off_path(sent);
+        assert!(
+            off.is_empty(),
+            "servo commands toward the teleop goal while Running (arm, y m): {off:?}"
+        );
+        // Holding: no motion command at all, teleop goals included.
+        assert_eq!(rig.tick(Some(false)), GateState::Holding);
+        let servos = rig.servos();
+        for _ in 0..5 {
+            rig.send(ControlMessage::Teleop(rig.teleop_goal_off_path()));
+            rig.chunk(0.0003);
+            assert_eq!(rig.tick(Some(false)), GateState::Holding);
+        }
+        assert_eq!(
+            rig.servos(),
+            servos,
+            "servo commands reached the robot while Holding"
+        );
+    }
+
+    #[test]
+    fn a_teleop_goal_sent_while_engaged_does_not_move_the_arm_after_disarming() {
+        let mut rig = Rig::new();
+        rig.run();
+        assert_eq!(rig.tick(Some(false)), GateState::Holding);
+        // A goal that arrives while Holding is refused, not kept: disarming right after it
+        // (within the teleop timeout) must not let it move the arm.
+        let sent = lock(&rig.fake.sent).len();
+        rig.send(ControlMessage::Teleop(rig.teleop_goal_off_path()));
+        rig.send(ControlMessage::Gate(Request::Disarm));
+        assert_eq!(rig.tick(Some(false)), GateState::Idle);
+        for _ in 0..5 {
+            rig.tick(Some(false));
+        }
+        let off = rig.servos_off_path(sent);
+        assert!(
+            off.is_empty(),
+            "a teleop goal sent while Holding moved the arm after disarming (arm, y m): {off:?}"
+        );
     }
 
     #[test]
@@ -1239,5 +1350,217 @@ mod tests {
         let q = rig.handles.queries.take().unwrap();
         assert_eq!(q.purpose, QueryPurpose::Execute);
         assert!(q.restart, "a (re)start tells inference to start over");
+    }
+
+    #[test]
+    fn a_policy_failure_is_never_overwritten_by_a_chunk() {
+        let mut rig = Rig::new();
+        rig.run();
+        // Inference reports a failure, then (before the next tick) a good chunk lands in the
+        // same latest-value slot.
+        rig.handles.failures.push("NaN".to_owned());
+        rig.chunk(0.0003);
+        let state = rig.tick(Some(true));
+        assert_eq!(
+            state,
+            GateState::Fault,
+            "a policy failure followed by a chunk before the tick left the gate {state:?}"
+        );
+    }
+
+    #[test]
+    fn arm_commands_are_refused_while_a_fault_is_latched() {
+        let mut rig = Rig::new();
+        rig.run();
+        rig.send(ControlMessage::Gate(Request::EmergencyStop));
+        assert_eq!(rig.tick(Some(true)), GateState::Fault);
+        let sent = lock(&rig.fake.sent).len();
+        for command in [ArmCommand::Home, ArmCommand::Enable, ArmCommand::Disable] {
+            rig.send(ControlMessage::Arm {
+                arm: ArmId::Psm1,
+                command,
+            });
+        }
+        assert_eq!(rig.tick(Some(false)), GateState::Fault);
+        let after: Vec<ArmCommand> = lock(&rig.fake.sent)[sent..]
+            .iter()
+            .map(|c| c.command)
+            .filter(|c| {
+                matches!(
+                    c,
+                    ArmCommand::Home | ArmCommand::Enable | ArmCommand::Disable
+                )
+            })
+            .collect();
+        assert!(
+            after.is_empty(),
+            "arm commands reached the robot while a fault was latched: {after:?}"
+        );
+    }
+
+    /// The real control thread at 100 Hz with every deadman source the GUI and the gamepad
+    /// send: the configured keyboard held, the unconfigured on-screen button and gamepad
+    /// released. The servo stream must stay at (at most) one command per arm per period.
+    #[test]
+    fn servo_commands_never_exceed_one_per_control_period() {
+        use std::sync::atomic::AtomicBool;
+
+        let clock: Arc<dyn Clock> = Arc::new(srt_core::time::MonotonicClock::new());
+        let fake = Fake {
+            clock: Some(clock.clone()),
+            ..Fake::default()
+        };
+        let (tx, _rx) = mpsc::sync_channel(100_000);
+        let config = ControlConfig {
+            realtime: false,
+            ..ControlConfig::default()
+        };
+        let period_s = config.period_s;
+        let (control, handles) = ControlLoop::new(Box::new(fake.clone()), config, tx).unwrap();
+        let mut thread = spawn(control, clock.clone()).unwrap();
+
+        let stop = Arc::new(AtomicBool::new(false));
+        let held = Arc::new(AtomicBool::new(false));
+        let mut helpers = Vec::new();
+        // The keyboard (configured), every 10 ms.
+        let sender = |source: DeadmanSource, every_ms: u64, held: Option<Arc<AtomicBool>>| {
+            let (handles, clock, stop) = (handles.clone(), clock.clone(), Arc::clone(&stop));
+            std::thread::spawn(move || {
+                while !stop.load(Ordering::Relaxed) {
+                    let _ = handles.send(ControlMessage::Deadman(DeadmanSample {
+                        source,
+                        held: held.as_ref().is_some_and(|h| h.load(Ordering::Relaxed)),
+                        sampled_at: clock.now(),
+                    }));
+                    std::thread::sleep(Duration::from_millis(every_ms));
+                }
+            })
+        };
+        helpers.push(sender(DeadmanSource::Keyboard, 10, Some(Arc::clone(&held))));
+        // The GUI's on-screen button (~60 fps) and the gamepad (100 Hz), neither configured,
+        // both released.
+        helpers.push(sender(DeadmanSource::OnScreen, 16, None));
+        helpers.push(sender(DeadmanSource::Gamepad, 10, None));
+        // Cameras every ms; a fresh chunk for every query, moving 0.3 mm per 10 ms step
+        // from the measured pose.
+        {
+            let (handles, clock, stop, fake) = (
+                handles.clone(),
+                clock.clone(),
+                Arc::clone(&stop),
+                fake.clone(),
+            );
+            helpers.push(std::thread::spawn(move || {
+                let mut sequence = 0;
+                while !stop.load(Ordering::Relaxed) {
+                    let now = clock.now();
+                    for c in CameraId::ALL {
+                        handles.camera_times.record(c, now);
+                    }
+                    if handles.queries.take().is_some() {
+                        let measured = fake.measured();
+                        let targets: Vec<BimanualTarget> = (0..50)
+                            .map(|j| {
+                                measured.map(|_, p| {
+                                    ArmTarget::new(
+                                        Pose::translation(0.0003 * f64::from(j), 0.0, 0.0) * p,
+                                        0.3,
+                                    )
+                                })
+                            })
+                            .collect();
+                        sequence += 1;
+                        handles.chunks.put(TimedChunk {
+                            targets: targets.into(),
+                            observed_at: now,
+                            anchor_measured_at: Bimanual::new(now, now),
+                            frames_span_s: 0.0,
+                            policy: TEST_POLICY,
+                            inferred_at: now,
+                            step_s: 0.01,
+                            sequence,
+                        });
+                    }
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+            }));
+        }
+        let wait_for = |state: GateState| {
+            let start = std::time::Instant::now();
+            while handles.snapshot().gate.state != state {
+                assert!(
+                    start.elapsed().as_secs() < 10,
+                    "never {state:?}: {:?}",
+                    handles.snapshot().gate
+                );
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        };
+        wait_for(GateState::Idle);
+        handles
+            .send(ControlMessage::Gate(Request::Arm(PolicyInfo {
+                name: "test".to_owned(),
+                id: TEST_POLICY,
+                representation: ActionRepresentation::HybridRelative,
+                cameras: CameraId::ALL.to_vec(),
+            })))
+            .unwrap();
+        wait_for(GateState::Armed);
+        held.store(true, Ordering::Relaxed);
+        wait_for(GateState::Running);
+        let from = clock.now();
+        std::thread::sleep(Duration::from_secs(2));
+        let to = clock.now();
+        let end_state = handles.snapshot().gate.clone();
+        stop.store(true, Ordering::Relaxed);
+        for h in helpers {
+            h.join().unwrap();
+        }
+        thread.stop();
+
+        let servo_at = lock(&fake.servo_at).clone();
+        let window_s = to.seconds_since(from);
+        let in_window = |arm: ArmId| -> Vec<Timestamp> {
+            servo_at
+                .iter()
+                .filter(|(a, t)| *a == arm && *t >= from && *t <= to)
+                .map(|(_, t)| *t)
+                .collect()
+        };
+        let psm1 = in_window(ArmId::Psm1);
+        let psm2 = in_window(ArmId::Psm2);
+        let per_arm_per_s = (psm1.len() + psm2.len()) as f64 / 2.0 / window_s;
+        let ratio = per_arm_per_s * period_s;
+        let min_interval_s = psm1
+            .windows(2)
+            .map(|w| w[1].seconds_since(w[0]))
+            .fold(f64::INFINITY, f64::min);
+        eprintln!(
+            "servo rate: {} PSM1 and {} PSM2 commands in {window_s:.3} s = {per_arm_per_s:.1} per arm per s, \
+             {ratio:.3} x the control rate ({:.0} Hz); min PSM1 interval {:.3} ms (period {:.1} ms); \
+             gate at the end: {:?}",
+            psm1.len(),
+            psm2.len(),
+            1.0 / period_s,
+            min_interval_s * 1e3,
+            period_s * 1e3,
+            end_state.state,
+        );
+        assert_eq!(end_state.state, GateState::Running, "{end_state:?}");
+        assert!(
+            psm1.len() > 100,
+            "only {} PSM1 servo commands in {window_s} s",
+            psm1.len()
+        );
+        assert!(
+            ratio <= 1.05,
+            "{per_arm_per_s:.1} servo commands per arm per second: {ratio:.3} x the control rate"
+        );
+        assert!(
+            min_interval_s >= 0.5 * period_s,
+            "two PSM1 servo commands {:.3} ms apart (period {:.1} ms)",
+            min_interval_s * 1e3,
+            period_s * 1e3
+        );
     }
 }
