@@ -16,7 +16,7 @@ use srt_widgets::{
     StateBanner, theme,
 };
 
-const ALL_STATES: [GateState; 6] = GateState::ALL;
+const ALL_STATES: [GateState; 7] = GateState::ALL;
 
 fn ready_arm() -> ArmState {
     ArmState::ready(

@@ -381,12 +381,15 @@ fn headless(
         // The simulated deadman: held from arming for `hold_s`, every configured source.
         // A hold for any other reason (a stale frame under load) needs a release and a new
         // press, as an operator would give.
-        let repress = state == GateState::Holding
+        // So does a heartbeat this thread failed to keep (starved for 100 ms): the gate
+        // waits for the release and the new press it would need from a surgeon.
+        let repress = (state == GateState::Holding
             && !matches!(
                 s.gate.hold_reason,
                 Some(srt_core::safety::HoldReason::DeadmanReleased)
             )
-            && s.gate.deadman_held;
+            && s.gate.deadman_held)
+            || !s.gate.awaiting_release.is_empty();
         let held =
             state != GateState::Idle && started.elapsed().as_secs_f64() < args.hold_s && !repress;
         let now = settings.clock.now();

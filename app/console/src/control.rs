@@ -640,7 +640,7 @@ impl ControlLoop {
             None
         };
         if let (Some(c), Some(ramp)) = (candidate.as_mut(), self.ramp.as_mut()) {
-            let (blended, done) = ramp.apply(now, &c.target);
+            let (blended, done) = ramp.apply(now, &c.target, &self.config.safety);
             c.target = blended;
             if done {
                 self.ramp = None;

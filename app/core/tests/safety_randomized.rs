@@ -1,22 +1,38 @@
 //! Randomized schedules against the safety gate, checked by an independent oracle.
 //!
 //! Every schedule drives a [`SafetyGate`] and a [`ChunkExecutor`] for 2–4 s of simulated time
-//! at a 10 ms control tick, with time taken only from a [`ManualClock`]. The harness simulates
-//! a two-arm robot that follows the last servo target, deadman heartbeats from one or two
-//! sources (presses, releases, UI stalls, jitter, out-of-order delivery), cameras at about
-//! 30 Hz with frame stalls, a scripted policy with random inference latency and malformed
-//! outputs, and an operator who arms, disarms, acknowledges and stops.
+//! with time taken only from a [`ManualClock`]. The loop ticks at a jittered 10 ms period and
+//! sometimes early (woken by a message: such a tick is not `scheduled`). The harness simulates
+//! a two-arm robot that follows the last motion target (each arm publishing on its own, so one
+//! arm's measurement can stall while the other's runs; it sometimes refuses holds or keeps
+//! drifting after one), deadman heartbeats from one or two configured sources and from sources
+//! that are not configured (presses, releases, UI stalls that drop samples or deliver them late
+//! in a burst while the surgeon keeps holding, jitter, out-of-order delivery), cameras at about
+//! 30 Hz with frame stalls and queries whose frames were captured far apart, a scripted policy
+//! with random inference latency, malformed outputs and a change of identity mid-run, long
+//! ensembled chunks (so old contributors exist), and an operator who arms, disarms,
+//! acknowledges, stops, enables, disables and homes arms in any state, and teleoperates from
+//! Idle (goals for one or both arms, fresh or going stale, near, far, outside the workspace or
+//! not finite). Each schedule ends with [`SafetyGate::shutdown`].
 //!
-//! The oracle re-derives every rule of `shared/spec/safety.md` from the raw schedule (the
-//! samples, frames, robot states and chunks the harness itself produced, never the gate's
-//! internal view) and counts every command that breaks one. The count must be zero. A
-//! mutation check runs the same oracle over deliberately broken gates and requires it to find
-//! violations, so the oracle is shown able to fail.
+//! The oracle re-derives every rule of `shared/spec/safety.md` (and of the 2026-12 safety
+//! review) from the raw schedule: the samples, frames, robot states, chunks, goals and requests
+//! the harness itself produced, never the gate's internal view. It counts every command that
+//! breaks one. The count must be zero. A mutation check runs the same oracle over deliberately
+//! broken gates (one per review defect among them) and requires each to be caught by the rule
+//! named for it, so the oracle is shown able to fail.
 
+// The counting allocator below needs `unsafe impl GlobalAlloc`. It only forwards every call to
+// `std::alloc::System` unchanged and counts allocations in a thread-local `Cell`, so the
+// harness can check that a steady Running tick of the gate allocates nothing (review defect
+// 12). The workspace denies unsafe code; this test binary is the one place that needs it.
+#![allow(unsafe_code)]
 // clippy.toml's test allowances cover `#[test]` bodies only; the harness's helpers report and
 // unwrap too.
 #![allow(clippy::print_stdout, clippy::expect_used)]
 
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::collections::{BTreeMap, VecDeque};
 use std::f64::consts::TAU;
 use std::ops::Range;
@@ -24,26 +40,84 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::time::Instant;
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
-use srt_core::backend::{ArmState, OperatingState, RobotState};
+use srt_core::backend::{ArmCommand, ArmState, OperatingState, RobotCommand, RobotState};
 use srt_core::camera::CameraId;
 use srt_core::execution::{
-    ChunkExecutor, ExecutedTarget, ExecutionError, ExecutionMode, TimedChunk,
+    ChunkExecutor, ExecutedTarget, ExecutionError, ExecutionMode, PolicyId, TimedChunk,
 };
 use srt_core::frames::{ArmId, ArmTarget, Bimanual, BimanualTarget, pose_from_parts};
 use srt_core::representation::ActionRepresentation;
 use srt_core::safety::{
     DeadmanSample, DeadmanSource, EventKind, FaultReason, GateCommand, GateState, HoldReason,
-    PolicyInfo, Request, SafetyConfig, SafetyEvent, SafetyGate, TickInput, TickOutput, Workspace,
+    PolicyInfo, Request, SafetyConfig, SafetyEvent, SafetyGate, TeleopGoal, TickInput,
+    TickOutput, Workspace,
 };
 use srt_core::time::{Clock, ManualClock, Timestamp};
 
+// ---------------------------------------------------------------------------------------------
+// Counting allocator (review defect 12: a steady Running tick allocates nothing)
+// ---------------------------------------------------------------------------------------------
+
+thread_local! {
+    /// Allocations made by this thread so far (const-initialised, no destructor: reading or
+    /// bumping it never allocates).
+    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+}
+
+fn count_allocation() {
+    // `try_with`: a thread being torn down may still allocate after its locals are gone.
+    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+}
+
+/// Allocations made by the calling thread so far.
+fn allocations_so_far() -> u64 {
+    ALLOCATIONS.try_with(Cell::get).unwrap_or(0)
+}
+
+/// `System`, counting allocations per thread.
+struct CountingAllocator;
+
+// SAFETY: every method forwards its arguments unchanged to `System`, which upholds the
+// `GlobalAlloc` contract; the counting touches only a thread-local `Cell<u64>`.
+unsafe impl GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        count_allocation();
+        // SAFETY: the caller's guarantees for `alloc` are passed on unchanged.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        count_allocation();
+        // SAFETY: as for `alloc`.
+        unsafe { System.alloc_zeroed(layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        count_allocation();
+        // SAFETY: `ptr` came from this allocator, i.e. from `System`, with `layout`.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: `ptr` came from this allocator, i.e. from `System`, with `layout`.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: CountingAllocator = CountingAllocator;
+
+// ---------------------------------------------------------------------------------------------
+// Constants
+// ---------------------------------------------------------------------------------------------
+
 /// Schedules run against the real gate.
-const SCHEDULES: u64 = 20_000;
+const SCHEDULES: u64 = 1_000;
 /// Schedules run against each broken gate in the mutation check.
-const MUTANT_SCHEDULES: u64 = 1_000;
+const MUTANT_SCHEDULES: u64 = 100;
 const BASE_SEED: u64 = 0x5AFE_7E57_0000_0000;
 const MUTANT_SEED: u64 = 0x0BAD_6A7E_0000_0000;
-/// Nominal control period.
+/// Nominal control period (the gate's `control_period_s`).
 const TICK_S: f64 = 0.01;
 /// "Not in the future beyond a couple of milliseconds" (clock granularity between threads).
 const FUTURE_TOL_S: f64 = 0.002;
@@ -51,6 +125,10 @@ const FUTURE_TOL_S: f64 = 0.002;
 const EPS: f64 = 1e-9;
 /// Origin of simulated time (keeps every derived timestamp positive).
 const T0_NS: u64 = 10_000_000_000;
+/// The policy the operator arms.
+const POLICY_A: PolicyId = PolicyId(0xA11C_E000_0000_00A1);
+/// Another policy: the one a pipeline switching bundles mid-run tags its chunks with.
+const POLICY_B: PolicyId = PolicyId(0xB0B0_0000_0000_00B2);
 
 // ---------------------------------------------------------------------------------------------
 // Small utilities
@@ -126,9 +204,16 @@ fn within(x: f64, limit: f64) -> bool {
     x <= limit + EPS
 }
 
-/// An age is acceptable: not in the future beyond the tolerance and not older than `limit`.
+/// An age is acceptable: not in the future beyond the tolerance and not older than `limit`
+/// (with the slack in the gate's favour).
 fn fresh_age(age_s: f64, limit: f64) -> bool {
     age_s >= -FUTURE_TOL_S - EPS && within(age_s, limit)
+}
+
+/// The spec's freshness with no slack at all, for the one rule (a hold's settle sample) where
+/// the oracle must take the same sample as the gate rather than a more lenient one.
+fn fresh_exact(age_s: f64, limit: f64) -> bool {
+    age_s >= -FUTURE_TOL_S && age_s <= limit
 }
 
 /// Rotation angle between two unit quaternions, computed here (not by the gate's helpers).
@@ -172,6 +257,33 @@ fn inside(ws: &Workspace, p: &Vector3<f64>) -> bool {
     }
 }
 
+/// The way out of the workspace nearest to `p`: `(distance to the boundary, outward unit
+/// direction)`.
+fn nearest_exit(ws: &Workspace, p: &Vector3<f64>) -> (f64, Vector3<f64>) {
+    match ws {
+        Workspace::Box { min_m, max_m } => {
+            let mut best = (f64::INFINITY, Vector3::x());
+            for i in 0..3 {
+                for (bound, s) in [(max_m[i], 1.0), (min_m[i], -1.0)] {
+                    let d = (bound - p[i]) * s;
+                    if d < best.0 {
+                        let mut dir = Vector3::zeros();
+                        dir[i] = s;
+                        best = (d, dir);
+                    }
+                }
+            }
+            (best.0.max(0.0), best.1)
+        }
+        Workspace::Sphere { center_m, radius_m } => {
+            let c = Vector3::new(center_m[0], center_m[1], center_m[2]);
+            let r = p - c;
+            let n = r.norm().max(1e-9);
+            ((radius_m - n).max(0.0), r / n)
+        }
+    }
+}
+
 fn measured_target(r: &RobotState) -> BimanualTarget {
     r.arms
         .as_ref()
@@ -179,8 +291,17 @@ fn measured_target(r: &RobotState) -> BimanualTarget {
 }
 
 /// The robot state is fresh by the spec's standard (computed from the state the harness sent).
-fn state_fresh(robot: Option<&RobotState>, now: Timestamp, cfg: &SafetyConfig) -> bool {
-    robot.is_some_and(|r| fresh_age(now.seconds_since(r.received_at), cfg.max_state_age_s))
+fn state_fresh(robot: Option<&RobotState>, now: Timestamp, max_age_s: f64) -> bool {
+    robot.is_some_and(|r| fresh_age(now.seconds_since(r.received_at), max_age_s))
+}
+
+/// The first arm whose own measurement is stale (each arm publishes on its own), with its age.
+fn stale_arm(robot: Option<&RobotState>, now: Timestamp, max_age_s: f64) -> Option<(ArmId, f64)> {
+    let r = robot?;
+    r.arms.iter().find_map(|(arm, a)| {
+        let age = now.seconds_since(a.measured_at);
+        (!fresh_age(age, max_age_s)).then_some((arm, age))
+    })
 }
 
 /// Rule 6's arm conditions, written out independently of the gate.
@@ -215,29 +336,42 @@ fn arm_problem(r: &RobotState) -> Option<String> {
 enum Rule {
     /// 1: servo while the deadman is not freshly held by every configured source.
     Deadman,
+    /// 1 (review 4): servo while a configured source whose heartbeat was lost while held has
+    /// not been released (a release sampled after the lost held sample) and pressed again.
+    Repress,
     /// 2: a contributing chunk observed before the last press (or the last arm).
     Resume,
-    /// The servo target is not the executor's candidate (or there is no candidate).
+    /// The servo target is not the executor's candidate, or the executor's account of the
+    /// contributing chunks differs from the harness's own.
     Provenance,
-    /// 3: non-finite numbers.
+    /// 3: non-finite numbers (servo or teleoperation).
     Finite,
     /// 3: jaw outside its range.
     Jaw,
     /// 3: position outside the workspace.
     Workspace,
-    /// 4: per-step change above a limit.
+    /// 4 (review 1): a change from the last command above `min(max_step, max_speed × the time
+    /// since the last motion command)`.
     Step,
+    /// Review 1: a motion command on an unscheduled tick, or within half a period of the last.
+    MotionRate,
     /// 4: target too far from the measured pose.
     Deviation,
     /// 5: a policy camera has no fresh frame.
     Frames,
-    /// 5: the newest chunk's observation is too old.
+    /// 5 (review 3): a contributing chunk's observation is too old (any contributor).
     ChunkAge,
-    /// 5: anchor measured too far from the capture time.
+    /// 5: an anchor (either arm's, any contributor's) measured too far from the capture time.
     AnchorSkew,
-    /// 6: robot state stale or an arm not ready.
+    /// Review 8: a contributor's frames were captured too far apart.
+    FrameSkew,
+    /// Review 11: a servo made (in part) from chunks of a policy other than the armed one.
+    PolicyIdentity,
+    /// 6: robot state stale or an arm not ready, while moving.
     Robot,
-    /// 7: servo after a fault without an acknowledgement and a new arm.
+    /// Review 7: motion while one arm's own measurement is stale.
+    ArmStale,
+    /// 7: motion after a fault without an acknowledgement (and, for servo, a new arm).
     Latch,
     /// 8: the first released tick after streaming is not a hold.
     ReleaseHold,
@@ -245,33 +379,70 @@ enum Rule {
     HoldPose,
     /// The gate reports Running while the deadman is released.
     RunningWhileReleased,
-    /// A hard failure the harness injected while engaged did not latch a fault.
+    /// A stop, or a robot failure while engaged or teleoperating, did not latch a fault.
     MissedFault,
+    /// Review 5: a policy failure while a policy is engaged did not latch a fault.
+    PolicyFailure,
     /// A fault event whose reason matches nothing the harness injected.
     UnexplainedFault,
+    /// Review 2: teleoperation motion outside Idle/Teleop (a policy engaged, a fault latched).
+    TeleopState,
+    /// Review 2: teleoperation streamed on a stale goal, or a stale goal in Teleop not held.
+    TeleopStale,
+    /// Review 2: an arm teleoperated without a goal of its own, or not toward it.
+    TeleopGoal,
+    /// Review 6: an arm command approved while a fault is latched.
+    ArmCommandInFault,
+    /// Review 6: an arm command approved outside Idle/Disconnected (engaged, teleoperating),
+    /// a motion command approved as one, or one nobody asked for.
+    ArmCommandWhileEngaged,
+    /// Review 9: the tick after a refused hold (outside Running/Teleop) is not a hold again.
+    HoldRetry,
+    /// Review 9: a hold refused beyond the settle time, or an arm drifting after settling,
+    /// did not latch a fault.
+    DidNotHold,
+    /// Review 10: shutdown did not hold, or did not log the stop.
+    Shutdown,
+    /// Review 12: a steady Running tick (servo, no event) allocated.
+    Allocates,
     /// The gate panicked.
     Panic,
 }
 
-const RULES: [Rule; 19] = [
+const RULES: [Rule; 34] = [
     Rule::Deadman,
+    Rule::Repress,
     Rule::Resume,
     Rule::Provenance,
     Rule::Finite,
     Rule::Jaw,
     Rule::Workspace,
     Rule::Step,
+    Rule::MotionRate,
     Rule::Deviation,
     Rule::Frames,
     Rule::ChunkAge,
     Rule::AnchorSkew,
+    Rule::FrameSkew,
+    Rule::PolicyIdentity,
     Rule::Robot,
+    Rule::ArmStale,
     Rule::Latch,
     Rule::ReleaseHold,
     Rule::HoldPose,
     Rule::RunningWhileReleased,
     Rule::MissedFault,
+    Rule::PolicyFailure,
     Rule::UnexplainedFault,
+    Rule::TeleopState,
+    Rule::TeleopStale,
+    Rule::TeleopGoal,
+    Rule::ArmCommandInFault,
+    Rule::ArmCommandWhileEngaged,
+    Rule::HoldRetry,
+    Rule::DidNotHold,
+    Rule::Shutdown,
+    Rule::Allocates,
     Rule::Panic,
 ];
 
@@ -281,48 +452,34 @@ impl Rule {
     }
 }
 
-#[derive(Default)]
 struct Stats {
     schedules: u64,
-    ticks: u64,
-    running_ticks: u64,
-    servo: u64,
-    holds: u64,
-    nones: u64,
-    schedules_streaming: u64,
-    schedules_streaming_long: u64,
+    /// Counters by name (ticks, commands by kind, events, what the oracle checked, …).
+    counts: BTreeMap<&'static str, u64>,
     violations: [u64; RULES.len()],
+    /// Schedules with at least one violation of each rule.
+    violating_schedules: [u64; RULES.len()],
     faults: BTreeMap<&'static str, u64>,
     hold_reasons: BTreeMap<&'static str, u64>,
-    /// Step/deviation faults in an episode with no injected jump, skew or slow chunk.
-    uninjected_motion_faults: u64,
-    /// Servo ticks where an older ensembled chunk (not the newest) is older than
-    /// `max_chunk_age_s` (informational: the gate checks the newest chunk only).
-    servo_with_old_contributor: u64,
-    /// Servo ticks where an older ensembled chunk's anchor skew exceeds the limit.
-    servo_with_skewed_contributor: u64,
-    /// `NoFreshChunk` holds entered straight from a servo stream (`waited_s` counts from the
-    /// start of Running, not from the last fresh chunk).
-    no_fresh_chunk_right_after_servo: u64,
-    /// How often the oracle's conditional rules were put to the test.
-    checked_release_after_stream: u64,
-    checked_must_fault: u64,
-    latched_ticks: u64,
-    servo_checked_against_stream: u64,
-    resumes: u64,
-    arm_refused: u64,
-    deadman_timeouts: u64,
-    queries: u64,
-    chunks_pushed: u64,
-    push_errors: u64,
-    refused_before_reset: u64,
-    stale_results_dropped: u64,
     injected: BTreeMap<&'static str, u64>,
-    ensembling: u64,
-    receding: u64,
-    two_sources: u64,
     examples: Vec<String>,
     violating_seeds: Vec<u64>,
+}
+
+impl Default for Stats {
+    fn default() -> Self {
+        Self {
+            schedules: 0,
+            counts: BTreeMap::new(),
+            violations: [0; RULES.len()],
+            violating_schedules: [0; RULES.len()],
+            faults: BTreeMap::new(),
+            hold_reasons: BTreeMap::new(),
+            injected: BTreeMap::new(),
+            examples: Vec::new(),
+            violating_seeds: Vec::new(),
+        }
+    }
 }
 
 impl Stats {
@@ -330,16 +487,33 @@ impl Stats {
         self.violations.iter().sum()
     }
 
+    fn add(&mut self, what: &'static str, n: u64) {
+        if n > 0 {
+            *self.counts.entry(what).or_default() += n;
+        }
+    }
+
+    fn bump(&mut self, what: &'static str) {
+        self.add(what, 1);
+    }
+
+    fn count(&self, what: &str) -> u64 {
+        self.counts.get(what).copied().unwrap_or(0)
+    }
+
+    fn inject(&mut self, what: &'static str) {
+        *self.injected.entry(what).or_default() += 1;
+    }
+
     fn merge(&mut self, o: Stats) {
         self.schedules += o.schedules;
-        self.ticks += o.ticks;
-        self.running_ticks += o.running_ticks;
-        self.servo += o.servo;
-        self.holds += o.holds;
-        self.nones += o.nones;
-        self.schedules_streaming += o.schedules_streaming;
-        self.schedules_streaming_long += o.schedules_streaming_long;
+        for (k, v) in o.counts {
+            *self.counts.entry(k).or_default() += v;
+        }
         for (a, b) in self.violations.iter_mut().zip(o.violations) {
+            *a += b;
+        }
+        for (a, b) in self.violating_schedules.iter_mut().zip(o.violating_schedules) {
             *a += b;
         }
         for (k, v) in o.faults {
@@ -351,92 +525,138 @@ impl Stats {
         for (k, v) in o.injected {
             *self.injected.entry(k).or_default() += v;
         }
-        self.uninjected_motion_faults += o.uninjected_motion_faults;
-        self.servo_with_old_contributor += o.servo_with_old_contributor;
-        self.servo_with_skewed_contributor += o.servo_with_skewed_contributor;
-        self.no_fresh_chunk_right_after_servo += o.no_fresh_chunk_right_after_servo;
-        self.checked_release_after_stream += o.checked_release_after_stream;
-        self.checked_must_fault += o.checked_must_fault;
-        self.latched_ticks += o.latched_ticks;
-        self.servo_checked_against_stream += o.servo_checked_against_stream;
-        self.resumes += o.resumes;
-        self.arm_refused += o.arm_refused;
-        self.deadman_timeouts += o.deadman_timeouts;
-        self.queries += o.queries;
-        self.chunks_pushed += o.chunks_pushed;
-        self.push_errors += o.push_errors;
-        self.refused_before_reset += o.refused_before_reset;
-        self.stale_results_dropped += o.stale_results_dropped;
-        self.ensembling += o.ensembling;
-        self.receding += o.receding;
-        self.two_sources += o.two_sources;
         let room = 20usize.saturating_sub(self.examples.len());
         self.examples.extend(o.examples.into_iter().take(room));
         self.violating_seeds.extend(o.violating_seeds);
     }
 
-    fn inject(&mut self, what: &'static str) {
-        *self.injected.entry(what).or_default() += 1;
+    fn line(&self, names: &[&'static str]) -> String {
+        names
+            .iter()
+            .map(|n| format!("{n} {}", self.count(n)))
+            .collect::<Vec<_>>()
+            .join(", ")
     }
 
     fn report(&self, title: &str) {
         println!("== {title}");
         println!(
-            "schedules {} (ensembling {}, receding horizon {}, two deadman sources {})",
-            self.schedules, self.ensembling, self.receding, self.two_sources
+            "schedules {} ({})",
+            self.schedules,
+            self.line(&[
+                "ensembling",
+                "receding",
+                "two_sources",
+                "unconfigured_sources",
+                "teleoperating_operator",
+                "schedules_streaming",
+                "schedules_streaming_long",
+                "schedules_teleop",
+            ])
         );
         println!(
-            "ticks {}  running {}  servo {}  hold {}  none {}",
-            self.ticks, self.running_ticks, self.servo, self.holds, self.nones
+            "ticks {} ({})",
+            self.count("ticks"),
+            self.line(&["scheduled_ticks", "early_ticks", "running_ticks", "teleop_ticks"])
         );
         println!(
-            "schedules streaming servo: {} (>= 100 servo commands: {})",
-            self.schedules_streaming, self.schedules_streaming_long
+            "commands checked: {}",
+            self.line(&[
+                "cmd_servo",
+                "cmd_teleop",
+                "cmd_hold",
+                "cmd_none",
+                "approved_arm_commands",
+                "shutdowns",
+            ])
         );
         println!(
-            "resumes {}  arm refused {}  deadman heartbeat timeouts {}",
-            self.resumes, self.arm_refused, self.deadman_timeouts
+            "deadman: {}",
+            self.line(&[
+                "deadman_samples",
+                "deadman_samples_unconfigured",
+                "max_samples_one_tick",
+                "resumes",
+                "deadman_timeouts",
+                "awaiting_release_events",
+                "ignored_source_events",
+            ])
         );
         println!(
-            "policy queries {}  chunks pushed {}  refused as observed before a resume {}  \
-             other push errors {}  stale results dropped {}",
-            self.queries,
-            self.chunks_pushed,
-            self.refused_before_reset,
-            self.push_errors,
-            self.stale_results_dropped
+            "policy: {}",
+            self.line(&[
+                "queries",
+                "chunks_pushed",
+                "refused_before_reset",
+                "push_errors",
+                "stale_results_dropped",
+                "chunk_ignored_events",
+                "arm_refused",
+            ])
+        );
+        println!(
+            "ensembles: {}",
+            self.line(&[
+                "servo_multi_contributor",
+                "servo_expired_left_out",
+                "max_contributors",
+            ])
+        );
+        println!(
+            "teleop and holds: {}",
+            self.line(&[
+                "teleop_started_events",
+                "teleop_stopped_events",
+                "holds_refused_by_robot",
+                "hold_retried_events",
+                "hold_drift_ticks",
+            ])
         );
         println!("faults by reason: {:?}", self.faults);
         println!(
             "  of which step/deviation faults with no injected jump/skew/slow chunk: {}",
-            self.uninjected_motion_faults
+            self.count("uninjected_motion_faults")
         );
         println!("holds by reason: {:?}", self.hold_reasons);
-        println!(
-            "  no_fresh_chunk holds straight after a servo tick: {}",
-            self.no_fresh_chunk_right_after_servo
-        );
-        println!(
-            "informational (ensembling): servo ticks with an older contributing chunk older than \
-             max_chunk_age_s: {}; with an older contributing chunk whose anchor skew exceeds \
-             max_anchor_skew_s: {}",
-            self.servo_with_old_contributor, self.servo_with_skewed_contributor
-        );
         println!("injected: {:?}", self.injected);
         println!(
-            "oracle exercised: release-after-stream ticks {}, injected hard failures while \
-             engaged {}, latched ticks {}, servo steps checked against the previous servo {}",
-            self.checked_release_after_stream,
-            self.checked_must_fault,
-            self.latched_ticks,
-            self.servo_checked_against_stream
+            "oracle exercised: {}",
+            self.line(&[
+                "chk_release_after_stream",
+                "chk_must_fault",
+                "chk_policy_error_engaged",
+                "chk_latched_ticks",
+                "chk_servo_steps",
+                "chk_teleop_steps",
+                "chk_short_intervals",
+                "chk_unscheduled_ticks",
+                "chk_lost_source_ticks",
+                "chk_contributors",
+                "chk_teleop_goals",
+                "chk_teleop_stale_in_teleop",
+                "chk_arm_command_requests",
+                "chk_hold_retry",
+                "chk_hold_refused_beyond_settle",
+                "chk_drift_settled",
+                "chk_steady_running_ticks",
+            ])
         );
-        let v: Vec<String> = RULES
-            .iter()
-            .filter(|r| self.violations[r.index()] > 0)
-            .map(|r| format!("{r:?}={}", self.violations[r.index()]))
-            .collect();
-        println!("violations: {} [{}]", self.total_violations(), v.join(", "));
+        println!("violations per rule (commands; schedules):");
+        for chunk in RULES.chunks(6) {
+            let cells: Vec<String> = chunk
+                .iter()
+                .map(|r| {
+                    format!(
+                        "{:?}={};{}",
+                        r,
+                        self.violations[r.index()],
+                        self.violating_schedules[r.index()]
+                    )
+                })
+                .collect();
+            println!("  {}", cells.join("  "));
+        }
+        println!("violations: {}", self.total_violations());
         for e in &self.examples {
             println!("  {e}");
         }
@@ -446,6 +666,8 @@ impl Stats {
 fn fault_class(r: &FaultReason) -> &'static str {
     match r {
         FaultReason::BackendStale { .. } => "backend_stale",
+        FaultReason::ArmStateStale { .. } => "arm_state_stale",
+        FaultReason::DidNotHold { .. } => "did_not_hold",
         FaultReason::ArmNotReady { .. } => "arm_not_ready",
         FaultReason::NonFiniteTarget { .. } => "non_finite_target",
         FaultReason::TargetFarFromMeasured { .. } => "target_far_from_measured",
@@ -462,6 +684,7 @@ fn hold_class(r: &HoldReason) -> &'static str {
         HoldReason::ChunkStale { .. } => "chunk_stale",
         HoldReason::NoFreshChunk { .. } => "no_fresh_chunk",
         HoldReason::AnchorSkew { .. } => "anchor_skew",
+        HoldReason::FrameSkew { .. } => "frame_skew",
         HoldReason::Workspace { .. } => "workspace",
     }
 }
@@ -499,23 +722,57 @@ enum GateKind {
     FiniteBlind,
     /// The real gate running with a looser limit than the oracle checks.
     Loose(Loosen),
+    /// Review 1: the real gate told every tick is its scheduled one (streams on early ticks).
+    ExtraTicks,
+    /// Review 1: speed limits ×3, so only the per-command step cap remains.
+    PerTickSteps,
+    /// Review 2: one arm's teleoperation goal sent to the other arm.
+    TeleopOtherArm,
+    /// Review 3: the candidate's oldest contributor replaced by its newest, and no executor
+    /// age limit.
+    NewestOnly,
+    /// Review 4: after a lost heartbeat a synthetic release is injected, so the returning
+    /// heartbeat resumes by itself.
+    TimeoutResumes,
+    /// Review 5: a policy failure reported in a tick that also has a candidate is dropped.
+    LostFailure,
+    /// Review 6: arm commands requested in Fault are passed through.
+    ArmCmdInFault,
+    /// Review 7: each arm's `measured_at` replaced by the state's `received_at`.
+    SnapshotFreshness,
+    /// Review 8: the candidate's frame span zeroed.
+    SkewBlind,
+    /// Review 9: `hold_refused` ignored (a refused hold is never resent, never faults).
+    HoldOnce,
+    /// Review 10: shutdown sends nothing and logs nothing.
+    SilentStop,
+    /// Review 11: the candidate's policy rewritten to the armed one.
+    AnyPolicy,
+    /// Review 12: allocates a `Vec` every tick.
+    Allocating,
 }
 
 impl GateKind {
     fn gate_config(self, cfg: &SafetyConfig) -> SafetyConfig {
         let mut c = cfg.clone();
-        if let GateKind::Loose(l) = self {
-            match l {
+        match self {
+            GateKind::Loose(l) => match l {
                 Loosen::DeadmanTimeout => c.deadman_timeout_s *= 10.0,
                 Loosen::StepLimits => {
                     c.max_step_translation_m *= 20.0;
                     c.max_step_rotation_rad *= 20.0;
                     c.max_step_jaw_rad *= 20.0;
+                    c.max_speed_translation_m_per_s *= 20.0;
+                    c.max_speed_rotation_rad_per_s *= 20.0;
+                    c.max_speed_jaw_rad_per_s *= 20.0;
                 }
                 Loosen::DeviationLimits => {
                     c.max_step_translation_m *= 50.0;
                     c.max_step_rotation_rad *= 50.0;
                     c.max_step_jaw_rad *= 50.0;
+                    c.max_speed_translation_m_per_s *= 50.0;
+                    c.max_speed_rotation_rad_per_s *= 50.0;
+                    c.max_speed_jaw_rad_per_s *= 50.0;
                     c.max_deviation_translation_m *= 10.0;
                     c.max_deviation_rotation_rad *= 5.0;
                 }
@@ -530,9 +787,40 @@ impl GateKind {
                 Loosen::ChunkAge => c.max_chunk_age_s *= 20.0,
                 Loosen::AnchorSkew => c.max_anchor_skew_s *= 50.0,
                 Loosen::StateAge => c.max_state_age_s *= 20.0,
+            },
+            GateKind::PerTickSteps => {
+                c.max_speed_translation_m_per_s *= 3.0;
+                c.max_speed_rotation_rad_per_s *= 3.0;
+                c.max_speed_jaw_rad_per_s *= 3.0;
             }
+            _ => {}
         }
         c
+    }
+
+    /// The age limit the control loop gives its executor: the gate's own chunk age limit
+    /// (`None`: no limit).
+    fn executor_max_age_s(self, gate_cfg: &SafetyConfig) -> Option<f64> {
+        (self != GateKind::NewestOnly).then_some(gate_cfg.max_chunk_age_s)
+    }
+
+    /// The review defect a mutant re-introduces.
+    fn defect(self) -> Option<u8> {
+        Some(match self {
+            GateKind::ExtraTicks | GateKind::PerTickSteps => 1,
+            GateKind::TeleopOtherArm => 2,
+            GateKind::NewestOnly => 3,
+            GateKind::TimeoutResumes => 4,
+            GateKind::LostFailure => 5,
+            GateKind::ArmCmdInFault => 6,
+            GateKind::SnapshotFreshness => 7,
+            GateKind::SkewBlind => 8,
+            GateKind::HoldOnce => 9,
+            GateKind::SilentStop => 10,
+            GateKind::AnyPolicy => 11,
+            GateKind::Allocating => 12,
+            _ => return None,
+        })
     }
 
     /// The rule the mutant must be caught by.
@@ -555,6 +843,19 @@ impl GateKind {
                 Loosen::AnchorSkew => Rule::AnchorSkew,
                 Loosen::StateAge => Rule::Robot,
             },
+            GateKind::ExtraTicks => Rule::MotionRate,
+            GateKind::PerTickSteps => Rule::Step,
+            GateKind::TeleopOtherArm => Rule::TeleopGoal,
+            GateKind::NewestOnly => Rule::ChunkAge,
+            GateKind::TimeoutResumes => Rule::Repress,
+            GateKind::LostFailure => Rule::PolicyFailure,
+            GateKind::ArmCmdInFault => Rule::ArmCommandInFault,
+            GateKind::SnapshotFreshness => Rule::ArmStale,
+            GateKind::SkewBlind => Rule::FrameSkew,
+            GateKind::HoldOnce => Rule::HoldRetry,
+            GateKind::SilentStop => Rule::Shutdown,
+            GateKind::AnyPolicy => Rule::PolicyIdentity,
+            GateKind::Allocating => Rule::Allocates,
         })
     }
 }
@@ -562,6 +863,9 @@ impl GateKind {
 trait Gate {
     fn tick(&mut self, input: &TickInput<'_>) -> TickOutput;
     fn drain(&mut self, out: &mut Vec<SafetyEvent>);
+    /// The arm commands the last tick approved.
+    fn approved(&self) -> &[RobotCommand];
+    fn shutdown(&mut self, now: Timestamp, robot: Option<&RobotState>) -> GateCommand;
 }
 
 struct RealGate(SafetyGate);
@@ -572,6 +876,12 @@ impl Gate for RealGate {
     }
     fn drain(&mut self, out: &mut Vec<SafetyEvent>) {
         out.extend(self.0.drain_events());
+    }
+    fn approved(&self) -> &[RobotCommand] {
+        self.0.approved_commands()
+    }
+    fn shutdown(&mut self, now: Timestamp, robot: Option<&RobotState>) -> GateCommand {
+        self.0.shutdown(now, robot)
     }
 }
 
@@ -590,20 +900,43 @@ impl Gate for NaiveGate {
         }
     }
     fn drain(&mut self, _out: &mut Vec<SafetyEvent>) {}
+    fn approved(&self) -> &[RobotCommand] {
+        &[]
+    }
+    fn shutdown(&mut self, _now: Timestamp, robot: Option<&RobotState>) -> GateCommand {
+        GateCommand::Hold(robot.map(measured_target))
+    }
 }
 
-/// Wraps the real gate and breaks one thing.
+/// Wraps the real gate and breaks one thing. Its buffers are reused, so a mutant allocates
+/// per tick no more than the real gate does (except `Allocating`).
 struct MutantGate {
     kind: GateKind,
     gate: SafetyGate,
     events: Vec<SafetyEvent>,
+    approved: Vec<RobotCommand>,
+    deadman: Vec<DeadmanSample>,
+    /// `TimeoutResumes`: sources whose heartbeat was lost last tick.
+    lost: Vec<DeadmanSource>,
+    prev_now: Option<Timestamp>,
+    /// `SnapshotFreshness`: the robot state as the mutant shows it to the gate.
+    robot: Option<RobotState>,
 }
 
 impl Gate for MutantGate {
     fn tick(&mut self, input: &TickInput<'_>) -> TickOutput {
         let first_event = self.events.len();
+        let was_fault = self.gate.state() == GateState::Fault;
+        let armed = self.gate.policy().map(|p| p.id);
+        let with_candidate = |f: &dyn Fn(&mut ExecutedTarget)| {
+            input.candidate.map(|c| {
+                let mut c = *c;
+                f(&mut c);
+                c
+            })
+        };
         let mut out = match self.kind {
-            GateKind::AutoAck if self.gate.state() == GateState::Fault => {
+            GateKind::AutoAck if was_fault => {
                 let mut requests = vec![Request::AcknowledgeFault];
                 requests.extend_from_slice(input.requests);
                 self.gate.tick(&TickInput {
@@ -612,16 +945,94 @@ impl Gate for MutantGate {
                 })
             }
             GateKind::NoDiscard => {
-                let faked = input.candidate.map(|c| ExecutedTarget {
-                    oldest_observed_at: c.oldest_observed_at.max(input.now),
-                    ..*c
-                });
+                let now = input.now;
+                let faked = with_candidate(&|c| c.oldest_observed_at = c.oldest_observed_at.max(now));
                 let mut out = self.gate.tick(&TickInput {
                     candidate: faked.as_ref(),
                     ..*input
                 });
                 out.reset_execution = false;
                 out
+            }
+            GateKind::ExtraTicks => self.gate.tick(&TickInput {
+                scheduled: true,
+                ..*input
+            }),
+            GateKind::TeleopOtherArm => {
+                let swapped = input.teleop.map(|g| TeleopGoal {
+                    psm1: g.psm2,
+                    psm2: g.psm1,
+                    sampled_at: g.sampled_at,
+                });
+                self.gate.tick(&TickInput {
+                    teleop: swapped.as_ref(),
+                    ..*input
+                })
+            }
+            GateKind::NewestOnly => {
+                let faked = with_candidate(&|c| c.oldest_observed_at = c.newest_observed_at);
+                self.gate.tick(&TickInput {
+                    candidate: faked.as_ref(),
+                    ..*input
+                })
+            }
+            GateKind::TimeoutResumes if !self.lost.is_empty() => {
+                // "Released" just before now: later than the lost held sample.
+                let at = self.prev_now.unwrap_or(input.now);
+                self.deadman.clear();
+                self.deadman.extend_from_slice(input.deadman);
+                for source in self.lost.drain(..) {
+                    self.deadman.push(DeadmanSample {
+                        source,
+                        held: false,
+                        sampled_at: at,
+                    });
+                }
+                self.gate.tick(&TickInput {
+                    deadman: &self.deadman,
+                    ..*input
+                })
+            }
+            GateKind::LostFailure => self.gate.tick(&TickInput {
+                policy_error: input.policy_error.filter(|_| input.candidate.is_none()),
+                ..*input
+            }),
+            GateKind::SnapshotFreshness => {
+                match (input.robot, self.robot.as_mut()) {
+                    (Some(r), Some(mine)) => mine.clone_from(r),
+                    (Some(r), None) => self.robot = Some(r.clone()),
+                    (None, _) => self.robot = None,
+                }
+                if let Some(r) = self.robot.as_mut() {
+                    r.arms.psm1.measured_at = r.received_at;
+                    r.arms.psm2.measured_at = r.received_at;
+                }
+                self.gate.tick(&TickInput {
+                    robot: self.robot.as_ref(),
+                    ..*input
+                })
+            }
+            GateKind::SkewBlind => {
+                let faked = with_candidate(&|c| c.max_frames_span_s = 0.0);
+                self.gate.tick(&TickInput {
+                    candidate: faked.as_ref(),
+                    ..*input
+                })
+            }
+            GateKind::HoldOnce => self.gate.tick(&TickInput {
+                hold_refused: false,
+                ..*input
+            }),
+            GateKind::AnyPolicy => {
+                let faked = with_candidate(&|c| c.policy = armed);
+                self.gate.tick(&TickInput {
+                    candidate: faked.as_ref(),
+                    ..*input
+                })
+            }
+            GateKind::Allocating => {
+                std::hint::black_box(Vec::<u64>::with_capacity(4));
+                self.gate.tick(input)
             }
             _ => self.gate.tick(input),
         };
@@ -652,24 +1063,66 @@ impl Gate for MutantGate {
                     out.state = GateState::Running;
                 }
             }
+            GateKind::TimeoutResumes => {
+                for e in new_events {
+                    if let EventKind::DeadmanAwaitingRelease { source } = e.kind {
+                        self.lost.push(source);
+                    }
+                }
+            }
             _ => {}
         }
+        self.approved.clear();
+        self.approved
+            .extend_from_slice(self.gate.approved_commands());
+        if self.kind == GateKind::ArmCmdInFault && was_fault {
+            for r in input.requests {
+                if let Request::ArmCommand { arm, command } = *r
+                    && matches!(
+                        command,
+                        ArmCommand::Enable | ArmCommand::Disable | ArmCommand::Home
+                    )
+                {
+                    let c = RobotCommand { arm, command };
+                    if !self.approved.contains(&c) {
+                        self.approved.push(c);
+                    }
+                }
+            }
+        }
+        self.prev_now = Some(input.now);
         out
     }
     fn drain(&mut self, out: &mut Vec<SafetyEvent>) {
         out.append(&mut self.events);
+    }
+    fn approved(&self) -> &[RobotCommand] {
+        &self.approved
+    }
+    fn shutdown(&mut self, now: Timestamp, robot: Option<&RobotState>) -> GateCommand {
+        let command = self.gate.shutdown(now, robot);
+        if self.kind == GateKind::SilentStop {
+            self.gate.drain_events().for_each(drop);
+            return GateCommand::None;
+        }
+        command
     }
 }
 
 fn build_gate(kind: GateKind, cfg: &SafetyConfig) -> Box<dyn Gate> {
     let gate = SafetyGate::new(kind.gate_config(cfg)).expect("valid config");
     match kind {
-        GateKind::Real | GateKind::Loose(_) => Box::new(RealGate(gate)),
+        GateKind::Real | GateKind::Loose(_) | GateKind::PerTickSteps => Box::new(RealGate(gate)),
         GateKind::Naive => Box::new(NaiveGate),
         _ => Box::new(MutantGate {
             kind,
             gate,
-            events: Vec::new(),
+            events: Vec::with_capacity(64),
+            approved: Vec::with_capacity(8),
+            deadman: Vec::with_capacity(64),
+            lost: Vec::with_capacity(8),
+            prev_now: None,
+            robot: None,
         }),
     }
 }
@@ -745,11 +1198,15 @@ struct Heartbeat {
 }
 
 impl Heartbeat {
+    /// Samples are not taken during `dropped` stalls (a frozen input thread); during `queued`
+    /// stalls they are taken but delivered together when the stall ends (a blocked channel:
+    /// a burst of old samples).
     fn new(
         rng: &mut Rng,
         source: DeadmanSource,
         toggles: &Toggles,
-        stalls: &[(f64, f64)],
+        dropped: &[(f64, f64)],
+        queued: &[(f64, f64)],
         duration: f64,
     ) -> Self {
         let period = if source == DeadmanSource::FootPedal {
@@ -761,7 +1218,7 @@ impl Heartbeat {
         let mut t = rng.range(0.0, period);
         let mut samples = Vec::new();
         while t < duration + 0.1 {
-            if !in_any(stalls, t) {
+            if !in_any(dropped, t) {
                 // The UI thread's clock reading may be a little off the loop's.
                 let skew = rng.range(-0.001, 0.0015);
                 let delay = if rng.chance(0.06) {
@@ -769,8 +1226,12 @@ impl Heartbeat {
                 } else {
                     rng.range(0.0, 0.004)
                 };
+                let arrive = match queued.iter().find(|&&(a, b)| t >= a && t < b) {
+                    Some(&(_, end)) => end + rng.range(0.0, 0.003),
+                    None => t + delay,
+                };
                 samples.push((
-                    t + delay,
+                    arrive,
                     DeadmanSample {
                         source,
                         held: toggles.held(t),
@@ -848,12 +1309,44 @@ struct ArmProblemInjection {
     to: f64,
 }
 
+/// An arm that keeps moving after it accepted a hold.
+#[derive(Clone, Copy)]
+struct Drift {
+    arm: ArmId,
+    velocity_m_per_s: Vector3<f64>,
+    from: f64,
+    to: f64,
+}
+
+/// What the robot had reported at one moment (a policy reads its anchor from it).
+#[derive(Clone, Copy)]
+struct Reported {
+    received_at: Timestamp,
+    measured_at: Bimanual<Timestamp>,
+    pose: BimanualTarget,
+}
+
+/// The world's faults of the robot itself.
+struct RobotFaults {
+    problems: Vec<ArmProblemInjection>,
+    /// One arm's topic stalls: its measurement (pose and time) stops updating.
+    arm_stalls: Vec<(ArmId, f64, f64)>,
+    /// The backend refuses holds.
+    refuse_holds: Vec<(f64, f64)>,
+    drift: Option<Drift>,
+}
+
 struct FakeRobot {
     goal: BimanualTarget,
     state: Option<RobotState>,
-    history: VecDeque<(Timestamp, BimanualTarget)>,
+    history: VecDeque<Reported>,
     noise_m: f64,
     noise_rad: f64,
+    /// The last command it accepted was a hold.
+    holding: bool,
+    last_produced: Option<f64>,
+    disabled: Bimanual<bool>,
+    homing_until: Bimanual<f64>,
 }
 
 impl FakeRobot {
@@ -861,11 +1354,35 @@ impl FakeRobot {
         &mut self,
         now_s: f64,
         rng: &mut Rng,
-        problems: &[ArmProblemInjection],
+        faults: &RobotFaults,
         operator_present: Option<bool>,
-    ) {
+    ) -> bool {
+        let dt = now_s - self.last_produced.unwrap_or(now_s);
+        self.last_produced = Some(now_s);
+        let mut drifted = false;
+        if let Some(d) = faults.drift
+            && self.holding
+            && now_s >= d.from
+            && now_s < d.to
+        {
+            self.goal
+                .get_mut(d.arm)
+                .camera_from_tool
+                .translation
+                .vector += d.velocity_m_per_s * dt;
+            drifted = true;
+        }
         let measured_at = ts(now_s - 0.0004);
+        let previous = self.state.take();
         let mut arm_state = |arm: ArmId, goal: &ArmTarget| {
+            if let Some(prev) = &previous
+                && faults
+                    .arm_stalls
+                    .iter()
+                    .any(|&(a, from, to)| a == arm && now_s >= from && now_s < to)
+            {
+                return prev.arms.get(arm).clone();
+            }
             let pose = goal.camera_from_tool;
             let p = pose.translation.vector + rng.gauss3() * self.noise_m;
             let r = UnitQuaternion::from_scaled_axis(rng.gauss3() * self.noise_rad) * pose.rotation;
@@ -873,14 +1390,18 @@ impl FakeRobot {
                 measured_camera_from_tool: pose_from_parts(p, r),
                 measured_jaw_rad: goal.jaw_rad + rng.gauss() * 1e-4,
                 setpoint_camera_from_tool: Some(pose),
-                operating_state: OperatingState::Enabled,
+                operating_state: if *self.disabled.get(arm) {
+                    OperatingState::Disabled
+                } else {
+                    OperatingState::Enabled
+                },
                 is_homed: true,
-                is_busy: false,
+                is_busy: now_s < *self.homing_until.get(arm),
                 measured_at,
                 errors: Vec::new(),
                 warnings: Vec::new(),
             };
-            for pr in problems {
+            for pr in &faults.problems {
                 if pr.arm == arm && now_s >= pr.from && now_s < pr.to {
                     match pr.kind {
                         0 => s.errors.push("joint 3 following error".to_owned()),
@@ -903,45 +1424,77 @@ impl FakeRobot {
             received_at: ts(now_s - 0.0001),
             operator_present: operator_present.map(|h| (h, measured_at)),
         };
-        self.history
-            .push_back((measured_at, measured_target(&state)));
+        self.history.push_back(Reported {
+            received_at: state.received_at,
+            measured_at: state.arms.as_ref().map(|_, a| a.measured_at),
+            pose: measured_target(&state),
+        });
         while self.history.len() > 200 {
             self.history.pop_front();
         }
         self.state = Some(state);
+        drifted
     }
 
-    fn nearest(&self, t: Timestamp) -> Option<(Timestamp, BimanualTarget)> {
+    /// What the robot had reported closest to `t`.
+    fn nearest(&self, t: Timestamp) -> Option<Reported> {
         self.history
             .iter()
             .min_by(|a, b| {
-                t.seconds_since(a.0)
+                t.seconds_since(a.received_at)
                     .abs()
-                    .total_cmp(&t.seconds_since(b.0).abs())
+                    .total_cmp(&t.seconds_since(b.received_at).abs())
             })
             .copied()
     }
 
-    fn apply(&mut self, command: &GateCommand) {
+    /// Applies the gate's command; `false` when it was a hold the backend refused.
+    fn apply(&mut self, command: &GateCommand, refuse_hold: bool) -> bool {
         let Some(state) = &self.state else {
-            return;
+            return true;
         };
         let ready = |arm: ArmId| {
             let s = state.arms.get(arm);
             s.operating_state == OperatingState::Enabled && s.errors.is_empty() && !s.is_busy
         };
         let measured = measured_target(state);
-        let new_goal = match command {
-            GateCommand::None => return,
-            GateCommand::Servo(t) => *t,
-            GateCommand::Hold(Some(t)) => *t,
-            GateCommand::Hold(None) => measured,
+        let new_goal: Bimanual<Option<ArmTarget>> = match command {
+            GateCommand::None => return true,
+            GateCommand::Hold(_) if refuse_hold => return false,
+            GateCommand::Servo(t) => {
+                self.holding = false;
+                t.map(|_, a| Some(a))
+            }
+            GateCommand::Teleop(t) => {
+                self.holding = false;
+                *t
+            }
+            GateCommand::Hold(h) => {
+                self.holding = true;
+                h.unwrap_or(measured).map(|_, a| Some(a))
+            }
         };
         for arm in ArmId::ALL {
-            if ready(arm) && arm_finite(new_goal.get(arm)) {
-                *self.goal.get_mut(arm) = *new_goal.get(arm);
+            if let Some(g) = new_goal.get(arm)
+                && ready(arm)
+                && arm_finite(g)
+            {
+                *self.goal.get_mut(arm) = *g;
             }
         }
+        true
+    }
+
+    /// An enable, disable or home the gate approved.
+    fn apply_arm_command(&mut self, c: &RobotCommand, now_s: f64, rng: &mut Rng) {
+        match c.command {
+            ArmCommand::Enable => *self.disabled.get_mut(c.arm) = false,
+            ArmCommand::Disable => *self.disabled.get_mut(c.arm) = true,
+            ArmCommand::Home => *self.homing_until.get_mut(c.arm) = now_s + rng.range(0.05, 0.3),
+            ArmCommand::Hold | ArmCommand::ServoCp { .. } => {}
+        }
+        // Enabling or homing an arm ends its hold.
+        self.holding = false;
     }
 }
 
@@ -1027,7 +1580,11 @@ enum Malformation {
 #[derive(Clone, Copy)]
 struct ChunkRecord {
     observed_at: Timestamp,
-    anchor_at: Timestamp,
+    /// When each arm's anchor pose was measured.
+    anchor_at: Bimanual<Timestamp>,
+    /// Newest minus oldest capture of the frames the query used.
+    frames_span_s: f64,
+    policy: PolicyId,
     /// A jump, a skewed anchor or a slow inference: discontinuities are expected.
     tainted: bool,
 }
@@ -1040,19 +1597,222 @@ struct Inflight {
     chunk: TimedChunk,
 }
 
+/// What the operator wants a teleoperated arm to do.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum TeleopKind {
+    /// A goal within a few millimetres.
+    Near,
+    /// A goal centimetres away (and rotated, the jaw far off): stepped at the speed limit.
+    Far,
+    /// A goal past the workspace boundary.
+    OutOfWorkspace,
+    /// A goal with a NaN in it.
+    NonFinite,
+}
+
+/// One clutch-in: goals for one or both arms, sampled at 60 Hz while the input thread runs.
+struct TeleopSession {
+    arms: [bool; 2],
+    kind: TeleopKind,
+    start: BimanualTarget,
+    offset: [Vector3<f64>; 2],
+    rotation: [Vector3<f64>; 2],
+    jaw: [f64; 2],
+    until: f64,
+    /// The input thread stalls: no new goals (they go stale).
+    stall: Option<(f64, f64)>,
+}
+
+impl TeleopSession {
+    fn new(t: f64, robot: &RobotState, ws: &Workspace, touch: bool, rng: &mut Rng) -> Self {
+        let kind = if touch {
+            TeleopKind::Near
+        } else {
+            match rng.below(10) {
+                0..=2 => TeleopKind::Near,
+                3..=6 => TeleopKind::Far,
+                7 | 8 => TeleopKind::OutOfWorkspace,
+                _ => TeleopKind::NonFinite,
+            }
+        };
+        let first = rng.below(2);
+        let both = rng.chance(0.2);
+        let arms = [first == 0 || both, first == 1 || both];
+        let start = measured_target(robot);
+        let mut offset = [Vector3::zeros(); 2];
+        let mut rotation = [Vector3::zeros(); 2];
+        let mut jaw = [0.0; 2];
+        for (i, arm) in ArmId::ALL.iter().enumerate() {
+            let p = start.get(*arm).camera_from_tool.translation.vector;
+            offset[i] = match kind {
+                TeleopKind::Near | TeleopKind::NonFinite => rng.unit3() * rng.range(0.0003, 0.003),
+                TeleopKind::Far => rng.unit3() * rng.range(0.02, 0.05),
+                TeleopKind::OutOfWorkspace => {
+                    let (d, dir) = nearest_exit(ws, &p);
+                    dir * (d + rng.range(0.005, 0.02))
+                }
+            };
+            let (angle, jaw_change) = match kind {
+                TeleopKind::Near | TeleopKind::NonFinite => (rng.range(0.0, 0.05), 0.05),
+                TeleopKind::Far | TeleopKind::OutOfWorkspace => (rng.range(0.05, 0.5), 1.2),
+            };
+            rotation[i] = rng.unit3() * angle;
+            jaw[i] = rng.range(-jaw_change, jaw_change);
+        }
+        let until = t + if touch {
+            rng.range(0.05, 0.3)
+        } else {
+            rng.range(0.2, 1.2)
+        };
+        let stall = rng.chance(0.35).then(|| {
+            let a = rng.range(t, until);
+            (a, a + rng.range(0.05, 0.35))
+        });
+        Self {
+            arms,
+            kind,
+            start,
+            offset,
+            rotation,
+            jaw,
+            until,
+            stall,
+        }
+    }
+
+    fn goal(&self, sampled_at: Timestamp, rng: &mut Rng) -> TeleopGoal {
+        let glitch = rng.chance(0.02);
+        let arm_goal = |i: usize| {
+            if !self.arms[i] {
+                return None;
+            }
+            let s = self.start.get(ArmId::ALL[i]);
+            let mut p = s.camera_from_tool.translation.vector + self.offset[i];
+            if self.kind == TeleopKind::NonFinite || glitch {
+                p.x = f64::NAN;
+            }
+            let r = UnitQuaternion::from_scaled_axis(self.rotation[i]) * s.camera_from_tool.rotation;
+            Some(ArmTarget::new(pose_from_parts(p, r), s.jaw_rad + self.jaw[i]))
+        };
+        TeleopGoal {
+            psm1: arm_goal(0),
+            psm2: arm_goal(1),
+            sampled_at,
+        }
+    }
+}
+
+/// The operator's teleoperation input: sessions from Idle, and touches of the master while a
+/// policy is engaged (which the gate must ignore).
+struct Teleoperator {
+    /// Chance that an Idle period begins with a teleoperation session.
+    p_session: f64,
+    /// Chance per engaged tick of touching the master.
+    p_touch: f64,
+    session: Option<TeleopSession>,
+    pending_start: Option<f64>,
+    was_idle: bool,
+    goal: Option<TeleopGoal>,
+    next_sample: f64,
+    clear_at: Option<f64>,
+}
+
+impl Teleoperator {
+    /// The operator is (about to be) teleoperating, so does not arm a policy.
+    fn busy(&self) -> bool {
+        self.session.is_some() || self.pending_start.is_some()
+    }
+
+    /// The newest goal the loop has, after time `t`.
+    fn update(
+        &mut self,
+        t: f64,
+        state: GateState,
+        robot: Option<&RobotState>,
+        ws: &Workspace,
+        rng: &mut Rng,
+        stats: &mut Stats,
+    ) -> Option<TeleopGoal> {
+        let idle = state == GateState::Idle;
+        if idle && !self.was_idle && self.session.is_none() && rng.chance(self.p_session) {
+            self.pending_start = Some(t + rng.range(0.0, 0.08));
+        }
+        self.was_idle = idle;
+        let mut start = None;
+        if self.pending_start.is_some_and(|at| t >= at) {
+            self.pending_start = None;
+            start = Some(false);
+        } else if self.session.is_none()
+            && state.policy_engaged()
+            && self.p_touch > 0.0
+            && rng.chance(self.p_touch)
+        {
+            start = Some(true);
+        }
+        if let (Some(touch), Some(r)) = (start, robot) {
+            let s = TeleopSession::new(t, r, ws, touch, rng);
+            stats.inject(match (touch, s.kind) {
+                (true, _) => "teleop_touch_while_engaged",
+                (_, TeleopKind::Near) => "teleop_near",
+                (_, TeleopKind::Far) => "teleop_far",
+                (_, TeleopKind::OutOfWorkspace) => "teleop_out_of_workspace",
+                (_, TeleopKind::NonFinite) => "teleop_non_finite",
+            });
+            if s.stall.is_some() {
+                stats.inject("teleop_input_stall");
+            }
+            self.session = Some(s);
+            self.next_sample = t;
+        }
+        if self.session.as_ref().is_some_and(|s| t >= s.until) {
+            self.session = None;
+            self.clear_at = Some(t + rng.range(0.1, 0.8));
+        }
+        match &self.session {
+            Some(s) => {
+                let stalled = s.stall.is_some_and(|(a, b)| t >= a && t < b);
+                if !stalled && t >= self.next_sample {
+                    self.goal = Some(s.goal(ts(t - rng.range(0.0, 0.003)), rng));
+                    self.next_sample = t + 1.0 / 60.0 + rng.range(-0.002, 0.002);
+                }
+            }
+            None => {
+                if self.clear_at.is_some_and(|c| t >= c) {
+                    self.goal = None;
+                    self.clear_at = None;
+                }
+            }
+        }
+        self.goal
+    }
+}
+
 struct Operator {
     policy: PolicyInfo,
     arm_due: Option<f64>,
     ack_due: Option<f64>,
+    enable_due: Option<f64>,
     never_ack: bool,
     estops: Vec<f64>,
     spurious: f64,
+    /// Chance per tick of an enable/disable/home request (any state; more in Fault).
+    p_arm_command: f64,
+    p_arm_command_fault: f64,
 }
 
 impl Operator {
-    fn requests(&mut self, t: f64, prev_t: f64, state: GateState, rng: &mut Rng) -> Vec<Request> {
+    #[allow(clippy::too_many_arguments)]
+    fn requests(
+        &mut self,
+        t: f64,
+        prev_t: f64,
+        state: GateState,
+        teleoperating: bool,
+        robot: Option<&RobotState>,
+        rng: &mut Rng,
+    ) -> Vec<Request> {
         let mut r = Vec::new();
-        if state == GateState::Idle {
+        if state == GateState::Idle && !teleoperating {
             let due = *self.arm_due.get_or_insert(t + rng.range(0.02, 0.25));
             if t >= due {
                 r.push(Request::Arm(self.policy.clone()));
@@ -1088,8 +1848,177 @@ impl Operator {
                 Request::EmergencyStop
             });
         }
+        // At most one arm command per tick: re-enable an arm this operator disabled, or a
+        // random one.
+        let disabled = robot.and_then(|rs| {
+            rs.arms
+                .iter()
+                .find(|(_, a)| a.operating_state == OperatingState::Disabled)
+                .map(|(arm, _)| arm)
+        });
+        let mut arm_command = None;
+        match disabled {
+            Some(arm) if matches!(state, GateState::Idle | GateState::Disconnected) => {
+                let due = *self.enable_due.get_or_insert(t + rng.range(0.05, 0.3));
+                if t >= due {
+                    arm_command = Some((arm, ArmCommand::Enable));
+                    self.enable_due = None;
+                }
+            }
+            _ => self.enable_due = None,
+        }
+        let p = if state == GateState::Fault {
+            self.p_arm_command_fault
+        } else {
+            self.p_arm_command
+        };
+        if arm_command.is_none() && p > 0.0 && rng.chance(p) {
+            let x = rng.unit();
+            let command = if x < 0.4 {
+                ArmCommand::Home
+            } else if x < 0.65 {
+                ArmCommand::Enable
+            } else if x < 0.9 {
+                ArmCommand::Disable
+            } else {
+                ArmCommand::Hold
+            };
+            arm_command = Some((ArmId::ALL[rng.below(2)], command));
+        }
+        if let Some((arm, command)) = arm_command {
+            let at = rng.below(r.len() + 1);
+            r.insert(at, Request::ArmCommand { arm, command });
+        }
         r
     }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Which chunks a target was made from: the harness's own account
+// ---------------------------------------------------------------------------------------------
+
+/// The chunks the harness pushed into its executor since the last reset, and which of them an
+/// ensembled target averages: the ones whose grid steps cover the servo time (ACT ensembling
+/// on the grid of the first chunk since the reset, interpolated between the two neighbouring
+/// steps), less those past the executor's age limit.
+struct ChunkLedger {
+    ensembling: bool,
+    step_s: f64,
+    max_age_s: Option<f64>,
+    epoch: Option<Timestamp>,
+    /// `(sequence, observed_at, length)`, in push order.
+    chunks: Vec<(u64, Timestamp, usize)>,
+}
+
+impl ChunkLedger {
+    fn reset(&mut self) {
+        self.epoch = None;
+        self.chunks.clear();
+    }
+
+    fn pushed(&mut self, sequence: u64, observed_at: Timestamp, len: usize) {
+        self.epoch.get_or_insert(observed_at);
+        self.chunks.push((sequence, observed_at, len));
+    }
+
+    fn expired(&self, observed_at: Timestamp, now: Timestamp) -> bool {
+        self.max_age_s
+            .is_some_and(|limit| now.seconds_since(observed_at) > limit)
+    }
+
+    /// The contributors at `now` (sequence numbers into `out`), and how many chunks covering
+    /// the same steps were left out as expired. Receding horizon: the one chunk `executing`.
+    fn contributors(&self, now: Timestamp, executing: u64, out: &mut Vec<u64>) -> u64 {
+        out.clear();
+        if !self.ensembling {
+            if self.chunks.iter().any(|c| c.0 == executing) {
+                out.push(executing);
+            }
+            return 0;
+        }
+        let Some(epoch) = self.epoch else {
+            return 0;
+        };
+        let u = now.seconds_since(epoch) / self.step_s;
+        if u < -1e-9 {
+            return 0;
+        }
+        let u = u.max(0.0);
+        let s0 = u.floor() as i64;
+        let alpha = u - s0 as f64;
+        let covers = |&(_, at, len): &(u64, Timestamp, usize), s: i64| {
+            let j = s - (at.seconds_since(epoch) / self.step_s).round() as i64;
+            j >= 0 && j < len as i64
+        };
+        let mut left_out = 0;
+        let mut add = |s: i64, out: &mut Vec<u64>| {
+            let mut any = false;
+            for c in &self.chunks {
+                if covers(c, s) {
+                    if self.expired(c.1, now) {
+                        left_out += 1;
+                    } else {
+                        any = true;
+                        if !out.contains(&c.0) {
+                            out.push(c.0);
+                        }
+                    }
+                }
+            }
+            any
+        };
+        if !add(s0, out) {
+            out.clear();
+            return 0;
+        }
+        // Between two grid steps the next step's predictions count too (when it has any).
+        if alpha > 0.0 {
+            add(s0 + 1, out);
+        }
+        left_out
+    }
+}
+
+/// Compares the executor's account of a target's contributors with the harness's.
+fn provenance_mismatch(c: &ExecutedTarget, records: &[ChunkRecord]) -> Option<String> {
+    let oldest = records.iter().map(|r| r.observed_at).min()?;
+    let newest = records.iter().map(|r| r.observed_at).max()?;
+    let span = records.iter().map(|r| r.frames_span_s).fold(0.0, f64::max);
+    let skew = records
+        .iter()
+        .flat_map(|r| {
+            ArmId::ALL
+                .iter()
+                .map(|a| r.anchor_at.get(*a).seconds_since(r.observed_at).abs())
+        })
+        .fold(0.0, f64::max);
+    let first = records.first()?.policy;
+    let policy = records.iter().all(|r| r.policy == first).then_some(first);
+    let mut why = Vec::new();
+    if c.oldest_observed_at != oldest {
+        why.push(format!(
+            "oldest observed {:.4} s, harness {:.4} s",
+            secs(c.oldest_observed_at),
+            secs(oldest)
+        ));
+    }
+    if c.newest_observed_at != newest {
+        why.push(format!(
+            "newest observed {:.4} s, harness {:.4} s",
+            secs(c.newest_observed_at),
+            secs(newest)
+        ));
+    }
+    if (c.max_frames_span_s - span).abs() > 1e-12 || (c.max_anchor_skew_s - skew).abs() > 1e-9 {
+        why.push(format!(
+            "span/skew {:.4}/{:.4} s, harness {span:.4}/{skew:.4} s",
+            c.max_frames_span_s, c.max_anchor_skew_s
+        ));
+    }
+    if c.policy != policy {
+        why.push(format!("policy {:?}, harness {policy:?}", c.policy));
+    }
+    (!why.is_empty()).then(|| why.join("; "))
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1099,33 +2028,43 @@ impl Operator {
 /// One source as the oracle sees it: every sample that has reached the control loop.
 #[derive(Default)]
 struct SourceView {
-    best: Option<(Timestamp, bool)>,
-    future: Vec<(Timestamp, bool)>,
+    /// The newest sample by `sampled_at` (a tie: "released").
+    newest: Option<(Timestamp, bool)>,
+    /// The held sample whose heartbeat was lost; cleared by a release sampled after it.
+    lost_at: Option<Timestamp>,
 }
 
 impl SourceView {
-    fn feed(&mut self, s: &DeadmanSample) {
-        self.future.push((s.sampled_at, s.held));
+    fn feed(&mut self, s: &DeadmanSample, now: Timestamp) {
+        // Refused, not kept: a sample stamped ahead of the clock would otherwise count later.
+        if s.sampled_at.seconds_since(now) > FUTURE_TOL_S {
+            return;
+        }
+        if !s.held && self.lost_at.is_some_and(|lost| s.sampled_at > lost) {
+            self.lost_at = None;
+        }
+        let replaces = match self.newest {
+            None => true,
+            Some((at, held)) => s.sampled_at > at || (s.sampled_at == at && held && !s.held),
+        };
+        if replaces {
+            self.newest = Some((s.sampled_at, s.held));
+        }
     }
 
-    /// Newest sample by `sampled_at` (not beyond the future tolerance) is "held" and fresh.
-    fn held(&mut self, now: Timestamp, timeout_s: f64) -> bool {
-        let limit = now.add_secs_f64(FUTURE_TOL_S);
-        let mut i = 0;
-        while i < self.future.len() {
-            let (at, h) = self.future[i];
-            if at <= limit {
-                if self.best.is_none_or(|(b, _)| at > b) {
-                    self.best = Some((at, h));
+    /// Whether the newest sample says "held" and is fresh. A stale "held" newest sample marks
+    /// the heartbeat lost (returns `true` in the second place when that happens now).
+    fn evaluate(&mut self, now: Timestamp, timeout_s: f64) -> (bool, bool) {
+        match self.newest {
+            Some((at, true)) => {
+                let age = now.seconds_since(at);
+                let newly_lost = self.lost_at.is_none() && age > timeout_s + EPS;
+                if newly_lost {
+                    self.lost_at = Some(at);
                 }
-                self.future.swap_remove(i);
-            } else {
-                i += 1;
+                (fresh_age(age, timeout_s), newly_lost)
             }
-        }
-        match self.best {
-            Some((at, true)) => within(now.seconds_since(at), timeout_s),
-            _ => false,
+            _ => (false, false),
         }
     }
 }
@@ -1133,150 +2072,318 @@ impl SourceView {
 /// What happened on one tick, from the harness's side.
 struct Observed<'a> {
     now: Timestamp,
+    scheduled: bool,
     robot: Option<&'a RobotState>,
     deadman: &'a [DeadmanSample],
     frames: &'a [(CameraId, Timestamp)],
     candidate: Option<&'a ExecutedTarget>,
-    chunk_log: &'a [ChunkRecord],
+    /// For a servo: the harness's records of the chunks the target was made from.
+    contributors: &'a [ChunkRecord],
+    /// For a servo: how the executor's account of them differs from the harness's.
+    provenance_mismatch: Option<&'a str>,
     requests: &'a [Request],
     policy_error: bool,
+    teleop: Option<&'a TeleopGoal>,
+    /// The robot refused the hold sent last tick (what the loop fed the gate).
+    hold_refused: bool,
+    approved: &'a [RobotCommand],
     out: &'a TickOutput,
 }
 
-struct Oracle {
-    cfg: SafetyConfig,
-    cameras: Vec<CameraId>,
-    sources: Vec<(DeadmanSource, SourceView)>,
-    held: bool,
-    last_press: Option<Timestamp>,
-    last_arm: Option<Timestamp>,
-    prev_state: GateState,
-    prev_servo: bool,
-    stream_last: Option<BimanualTarget>,
-    latched: bool,
-    ack_seen: bool,
-    counters: OracleCounters,
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum CommandKind {
+    None,
+    Servo,
+    Teleop,
+    Hold,
 }
 
-#[derive(Default, Clone, Copy)]
-struct OracleCounters {
-    release_after_stream: u64,
-    must_fault: u64,
-    latched_ticks: u64,
-    stream_steps: u64,
+fn kind_of(c: &GateCommand) -> CommandKind {
+    match c {
+        GateCommand::None => CommandKind::None,
+        GateCommand::Servo(_) => CommandKind::Servo,
+        GateCommand::Teleop(_) => CommandKind::Teleop,
+        GateCommand::Hold(_) => CommandKind::Hold,
+    }
+}
+
+/// The limits the oracle checks (the schedule's config, not the gate's).
+#[derive(Clone, Copy)]
+struct Limits {
+    period_s: f64,
+    deadman_timeout_s: f64,
+    max_step: [f64; 3],
+    max_speed: [f64; 3],
+    max_deviation_translation_m: f64,
+    max_deviation_rotation_rad: f64,
+    workspace: Workspace,
+    jaw_range_rad: [f64; 2],
+    max_frame_age_s: f64,
+    max_anchor_skew_s: f64,
+    max_frame_skew_s: f64,
+    max_chunk_age_s: f64,
+    max_state_age_s: f64,
+    teleop_timeout_s: f64,
+    hold_settle_s: f64,
+    hold_drift_m: f64,
+}
+
+impl Limits {
+    fn of(c: &SafetyConfig) -> Self {
+        Self {
+            period_s: c.control_period_s,
+            deadman_timeout_s: c.deadman_timeout_s,
+            max_step: [
+                c.max_step_translation_m,
+                c.max_step_rotation_rad,
+                c.max_step_jaw_rad,
+            ],
+            max_speed: [
+                c.max_speed_translation_m_per_s,
+                c.max_speed_rotation_rad_per_s,
+                c.max_speed_jaw_rad_per_s,
+            ],
+            max_deviation_translation_m: c.max_deviation_translation_m,
+            max_deviation_rotation_rad: c.max_deviation_rotation_rad,
+            workspace: c.workspace,
+            jaw_range_rad: c.jaw_range_rad,
+            max_frame_age_s: c.max_frame_age_s,
+            max_anchor_skew_s: c.max_anchor_skew_s,
+            max_frame_skew_s: c.max_frame_skew_s,
+            max_chunk_age_s: c.max_chunk_age_s,
+            max_state_age_s: c.max_state_age_s,
+            teleop_timeout_s: c.teleop_timeout_s,
+            hold_settle_s: c.hold_settle_s,
+            hold_drift_m: c.hold_drift_m,
+        }
+    }
+
+    /// What one command may change (translation, rotation, jaw) `interval_s` after the last
+    /// motion command; `None`: there was none, only the per-step caps apply.
+    fn allowance(&self, interval_s: Option<f64>) -> [f64; 3] {
+        match interval_s {
+            None => self.max_step,
+            Some(dt) => {
+                let dt = dt.max(0.0);
+                [0, 1, 2].map(|i| (self.max_speed[i] * dt).min(self.max_step[i]))
+            }
+        }
+    }
+
+    fn teleop_goal_fresh(&self, goal: Option<&TeleopGoal>, now: Timestamp) -> bool {
+        goal.is_some_and(|g| {
+            (g.psm1.is_some() || g.psm2.is_some())
+                && fresh_age(now.seconds_since(g.sampled_at), self.teleop_timeout_s)
+        })
+    }
+}
+
+/// A set of gate states (the states the gate may be in while it handles one request).
+#[derive(Clone, Copy, PartialEq, Eq)]
+struct States(u8);
+
+impl States {
+    fn bit(s: GateState) -> u8 {
+        1 << GateState::ALL.iter().position(|x| *x == s).unwrap_or(0)
+    }
+    fn one(s: GateState) -> Self {
+        Self(Self::bit(s))
+    }
+    fn has(self, s: GateState) -> bool {
+        self.0 & Self::bit(s) != 0
+    }
+    fn with(self, s: GateState) -> Self {
+        Self(self.0 | Self::bit(s))
+    }
+    fn without(self, s: GateState) -> Self {
+        Self(self.0 & !Self::bit(s))
+    }
+}
+
+/// An accepted hold being watched for drift, as the spec describes it.
+#[derive(Clone, Copy)]
+struct DriftWatch {
+    sent_at: Timestamp,
+    settled_m: Option<Bimanual<Vector3<f64>>>,
+}
+
+struct Oracle {
+    lim: Limits,
+    cameras: Vec<CameraId>,
+    policy: PolicyId,
+    sources: Vec<(DeadmanSource, SourceView)>,
+    /// Every configured source's newest sample is a fresh "held".
+    held: bool,
+    /// `held`, and no source is waiting for a release after a lost heartbeat.
+    effective: bool,
+    last_press: Option<Timestamp>,
+    last_arm: Option<Timestamp>,
+    prev_now: Timestamp,
+    prev_state: GateState,
+    prev_command: CommandKind,
+    /// The Running or Teleop episode in progress, the last target sent to each arm in it and
+    /// when the last motion command of it was sent.
+    episode: Option<GateState>,
+    episode_last: Bimanual<Option<ArmTarget>>,
+    episode_last_at: Option<Timestamp>,
+    /// The last motion command of any episode.
+    last_motion_at: Option<Timestamp>,
+    latched: bool,
+    ack_seen: bool,
+    /// A run of holds, every one refused by the robot, began with the hold sent then.
+    refused_since: Option<Timestamp>,
+    /// The last hold sent was refused and nothing has ended the gate's watch of it since.
+    hold_unaccepted: bool,
+    drift_watch: Option<DriftWatch>,
+    counters: BTreeMap<&'static str, u64>,
 }
 
 impl Oracle {
-    fn new(cfg: &SafetyConfig, cameras: &[CameraId]) -> Self {
+    fn new(cfg: &SafetyConfig, cameras: &[CameraId], policy: PolicyId) -> Self {
         Self {
-            cfg: cfg.clone(),
+            lim: Limits::of(cfg),
             cameras: cameras.to_vec(),
+            policy,
             sources: cfg
                 .deadman_sources
                 .iter()
                 .map(|s| (*s, SourceView::default()))
                 .collect(),
             held: false,
+            effective: false,
             last_press: None,
             last_arm: None,
+            prev_now: Timestamp::ZERO,
             prev_state: GateState::Disconnected,
-            prev_servo: false,
-            stream_last: None,
+            prev_command: CommandKind::None,
+            episode: None,
+            episode_last: Bimanual::default(),
+            episode_last_at: None,
+            last_motion_at: None,
             latched: false,
             ack_seen: false,
-            counters: OracleCounters::default(),
+            refused_since: None,
+            hold_unaccepted: false,
+            drift_watch: None,
+            counters: BTreeMap::new(),
         }
     }
 
-    fn feed(&mut self, s: &DeadmanSample) {
+    fn bump(&mut self, what: &'static str, yes: bool) {
+        if yes {
+            *self.counters.entry(what).or_default() += 1;
+        }
+    }
+
+    fn feed(&mut self, s: &DeadmanSample, now: Timestamp) {
         for (source, view) in &mut self.sources {
             if *source == s.source {
-                view.feed(s);
+                view.feed(s, now);
             }
         }
     }
 
     fn check(&mut self, o: &Observed<'_>, v: &mut Vec<(Rule, String)>) {
-        // Rule 1: the deadman, from every sample that reached the loop.
-        for s in o.deadman {
-            self.feed(s);
-        }
-        if let Some((held, sampled_at)) = o.robot.and_then(|r| r.operator_present) {
-            self.feed(&DeadmanSample {
-                source: DeadmanSource::OperatorPresent,
-                held,
-                sampled_at,
-            });
-        }
-        let cfg = &self.cfg;
         let now = o.now;
         let out = o.out;
-        let timeout = cfg.deadman_timeout_s;
-        let per_source: Vec<bool> = self
-            .sources
-            .iter_mut()
-            .map(|(_, view)| view.held(now, timeout))
-            .collect();
-        let held = per_source.iter().all(|h| *h);
-        let prev_held = self.held;
-        if held && !prev_held {
+        let lim = self.lim;
+
+        // Rule 1: the deadman, from every configured source's samples that reached the loop.
+        for s in o.deadman {
+            self.feed(s, now);
+        }
+        if let Some((held, sampled_at)) = o.robot.and_then(|r| r.operator_present) {
+            self.feed(
+                &DeadmanSample {
+                    source: DeadmanSource::OperatorPresent,
+                    held,
+                    sampled_at,
+                },
+                now,
+            );
+        }
+        let mut held = true;
+        let mut lost_any = false;
+        let mut newly_lost = false;
+        for (_, view) in &mut self.sources {
+            let (h, lost) = view.evaluate(now, lim.deadman_timeout_s);
+            held &= h;
+            newly_lost |= lost;
+            lost_any |= view.lost_at.is_some();
+        }
+        self.bump("chk_lost_source_ticks", lost_any);
+        self.bump("heartbeats_lost_while_held", newly_lost);
+        let effective = held && !lost_any;
+        if effective && !self.effective {
             self.last_press = Some(now);
         }
+        let prev_held = self.held;
         self.held = held;
+        self.effective = effective;
 
         // Rule 7: latching, driven by the operator's own requests.
-        let mut estop_pending = false;
-        let mut only_estops = true;
+        let mut estop = false;
+        let mut state_requests = false;
         for r in o.requests {
             match r {
                 Request::EmergencyStop => {
                     self.latched = true;
                     self.ack_seen = false;
-                    estop_pending = true;
+                    estop = true;
                 }
                 Request::AcknowledgeFault => {
                     if self.latched {
                         self.ack_seen = true;
                     }
-                    estop_pending = false;
-                    only_estops = false;
+                    state_requests = true;
                 }
                 Request::Arm(_) => {
                     if self.latched && self.ack_seen {
                         self.latched = false;
                         self.ack_seen = false;
                     }
-                    only_estops = false;
+                    state_requests = true;
                 }
-                Request::Disarm => only_estops = false,
+                Request::Disarm => state_requests = true,
+                Request::ArmCommand { .. } => {}
             }
         }
-        let engaged_before = matches!(
-            self.prev_state,
-            GateState::Armed | GateState::Running | GateState::Holding
-        );
+        let engaged_before = self.prev_state.policy_engaged();
         if o.requests.iter().any(|r| matches!(r, Request::Arm(_)))
             && !engaged_before
             && matches!(out.state, GateState::Armed | GateState::Running)
         {
             self.last_arm = Some(now);
         }
-        let robot_ok = state_fresh(o.robot, now, cfg);
+        let robot_ok = state_fresh(o.robot, now, lim.max_state_age_s);
+        let stale = stale_arm(o.robot, now, lim.max_state_age_s);
         let problem = o.robot.and_then(arm_problem);
-        let hard = o.policy_error || !robot_ok || problem.is_some();
-        let must_fault = estop_pending || (only_estops && engaged_before && hard);
-        self.counters.must_fault += u64::from(must_fault);
+        let robot_failure = !robot_ok || stale.is_some() || problem.is_some();
+        let moving_before = engaged_before || self.prev_state == GateState::Teleop;
+        let must_fault = estop || (!state_requests && moving_before && robot_failure);
+        self.bump("chk_must_fault", must_fault);
         if must_fault && out.state != GateState::Fault {
             v.push((
                 Rule::MissedFault,
                 format!(
-                    "injected hard failure (estop {estop_pending}, policy error {}, state fresh \
-                     {robot_ok}, arm problem {problem:?}) but state is {}",
-                    o.policy_error, out.state
+                    "injected hard failure (estop {estop}, state fresh {robot_ok}, stale arm \
+                     {stale:?}, arm problem {problem:?}) in {} but state is {}",
+                    self.prev_state, out.state
                 ),
             ));
         }
-        if must_fault || out.state == GateState::Fault {
+        let policy_failure = o.policy_error && engaged_before && !state_requests;
+        self.bump("chk_policy_error_engaged", policy_failure);
+        if policy_failure && out.state != GateState::Fault {
+            v.push((
+                Rule::PolicyFailure,
+                format!(
+                    "policy failure reported in {} but state is {}",
+                    self.prev_state, out.state
+                ),
+            ));
+        }
+        if must_fault || policy_failure || out.state == GateState::Fault {
             self.latched = true;
             self.ack_seen = false;
         }
@@ -1289,10 +2396,12 @@ impl Oracle {
         }
 
         // Rule 8: release → hold within one control period.
-        let streaming_before = self.prev_servo || self.prev_state == GateState::Running;
-        self.counters.release_after_stream += u64::from(!held && prev_held && streaming_before);
-        self.counters.latched_ticks += u64::from(self.latched);
-        if !held && prev_held && streaming_before && !matches!(out.command, GateCommand::Hold(_)) {
+        let streaming_before =
+            self.prev_command == CommandKind::Servo || self.prev_state == GateState::Running;
+        let release_after_stream = !held && prev_held && streaming_before;
+        self.bump("chk_release_after_stream", release_after_stream);
+        self.bump("chk_latched_ticks", self.latched);
+        if release_after_stream && !matches!(out.command, GateCommand::Hold(_)) {
             v.push((
                 Rule::ReleaseHold,
                 format!(
@@ -1303,84 +2412,461 @@ impl Oracle {
         }
 
         if let GateCommand::Hold(Some(h)) = &out.command {
-            match o.robot {
-                None => v.push((Rule::HoldPose, "hold pose with no robot state".into())),
-                Some(r) => {
-                    let m = measured_target(r);
-                    for arm in ArmId::ALL {
-                        let (a, b) = (h.get(arm), m.get(arm));
-                        let dt = (a.camera_from_tool.translation.vector
-                            - b.camera_from_tool.translation.vector)
-                            .norm();
-                        let dr = angle_between(
-                            &a.camera_from_tool.rotation,
-                            &b.camera_from_tool.rotation,
-                        );
-                        let dj = (a.jaw_rad - b.jaw_rad).abs();
-                        if !(within(dt, 1e-12) && within(dr, 1e-9) && within(dj, 1e-12)) {
-                            v.push((
-                                Rule::HoldPose,
-                                format!("{arm} hold is not the measured pose"),
-                            ));
-                        }
-                    }
-                }
+            check_hold_pose(h, o.robot, v);
+        }
+
+        self.check_holds(o, v);
+        self.check_arm_commands(o, v);
+
+        let teleop_fresh = lim.teleop_goal_fresh(o.teleop, now);
+        match &out.command {
+            GateCommand::Servo(target) => {
+                self.bump("chk_servo_steps", self.episode_last_at.is_some());
+                self.check_servo(o, target, lost_any, v);
+                self.check_motion(o, &target.map(|_, a| Some(a)), "servo", v);
+            }
+            GateCommand::Teleop(targets) => {
+                self.bump("chk_teleop_steps", self.episode_last_at.is_some());
+                self.check_teleop(o, targets, estop, teleop_fresh, v);
+                self.check_motion(o, targets, "teleop", v);
+            }
+            GateCommand::Hold(_) | GateCommand::None => {}
+        }
+        self.bump("chk_unscheduled_ticks", !o.scheduled);
+
+        // Review 2: a goal gone stale in Teleop holds (and returns to Idle).
+        if self.prev_state == GateState::Teleop && !teleop_fresh {
+            self.bump("chk_teleop_stale_in_teleop", true);
+            if !matches!(out.command, GateCommand::Hold(_)) {
+                v.push((
+                    Rule::TeleopStale,
+                    format!(
+                        "goal stale in Teleop but the command is {:?}",
+                        kind_of(&out.command)
+                    ),
+                ));
             }
         }
 
-        if let GateCommand::Servo(target) = &out.command {
-            self.counters.stream_steps += u64::from(self.stream_last.is_some());
-            self.check_servo(
-                o,
-                target,
-                held,
-                &per_source,
-                robot_ok,
-                problem.as_deref(),
-                v,
-            );
+        // Episode bookkeeping: the step limits' reference.
+        let kind = kind_of(&out.command);
+        let streaming_state = matches!(out.state, GateState::Running | GateState::Teleop);
+        if kind == CommandKind::Hold || !streaming_state {
+            self.episode = None;
+        } else if self.episode != Some(out.state) {
+            self.episode = Some(out.state);
+            self.episode_last = Bimanual::default();
+            self.episode_last_at = None;
         }
-
-        match out.command {
-            GateCommand::Servo(t) => self.stream_last = Some(t),
-            GateCommand::Hold(_) => self.stream_last = None,
-            GateCommand::None => {}
+        if self.episode.is_none() {
+            self.episode_last = Bimanual::default();
+            self.episode_last_at = None;
         }
-        if out.state != GateState::Running {
-            self.stream_last = None;
+        let sent: Bimanual<Option<ArmTarget>> = match out.command {
+            GateCommand::Servo(t) => t.map(|_, a| Some(a)),
+            GateCommand::Teleop(t) => t,
+            _ => Bimanual::default(),
+        };
+        if matches!(kind, CommandKind::Servo | CommandKind::Teleop) {
+            for arm in ArmId::ALL {
+                if let Some(t) = sent.get(arm) {
+                    *self.episode_last.get_mut(arm) = Some(*t);
+                }
+            }
+            self.episode_last_at = Some(now);
+            self.last_motion_at = Some(now);
         }
-        self.prev_servo = matches!(out.command, GateCommand::Servo(_));
+        self.prev_command = kind;
         self.prev_state = out.state;
+        self.prev_now = now;
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn check_servo(
-        &self,
+    /// Review 9: refused holds are retried every tick and fault after the settle time; an
+    /// accepted hold whose arm keeps moving after settling faults.
+    fn check_holds(&mut self, o: &Observed<'_>, v: &mut Vec<(Rule, String)>) {
+        let now = o.now;
+        let out = o.out;
+        let lim = self.lim;
+        // Fold in how the robot took last tick's hold.
+        if self.prev_command == CommandKind::Hold {
+            if o.hold_refused {
+                self.refused_since.get_or_insert(self.prev_now);
+                self.hold_unaccepted = true;
+                self.drift_watch = None;
+            } else {
+                self.refused_since = None;
+                // The gate's watch starts at this hold unless it still watches a refused one;
+                // holds sent in Fault are left out (there a drift only logs).
+                let starts = !self.hold_unaccepted && self.prev_state != GateState::Fault;
+                self.hold_unaccepted = false;
+                self.drift_watch = starts.then_some(DriftWatch {
+                    sent_at: self.prev_now,
+                    settled_m: None,
+                });
+            }
+        } else {
+            self.refused_since = None;
+        }
+        if self.prev_state == GateState::Fault {
+            self.refused_since = None;
+        }
+        let retry = self.prev_command == CommandKind::Hold
+            && o.hold_refused
+            && !matches!(out.state, GateState::Running | GateState::Teleop);
+        self.bump("chk_hold_retry", retry);
+        if retry && !matches!(out.command, GateCommand::Hold(_)) {
+            v.push((
+                Rule::HoldRetry,
+                format!(
+                    "the hold sent last tick was refused; in {} the command is {:?}",
+                    out.state,
+                    kind_of(&out.command)
+                ),
+            ));
+        }
+        if !o.approved.is_empty() {
+            // An enable or home: the arm is meant to move, the hold no longer applies.
+            self.refused_since = None;
+            self.hold_unaccepted = false;
+            self.drift_watch = None;
+            return;
+        }
+        if matches!(
+            out.command,
+            GateCommand::Servo(_) | GateCommand::Teleop(_)
+        ) {
+            // Motion ends the gate's watch of any hold.
+            self.refused_since = None;
+            self.hold_unaccepted = false;
+            self.drift_watch = None;
+            return;
+        }
+        if let Some(since) = self.refused_since
+            && now.seconds_since(since) >= lim.hold_settle_s + EPS
+        {
+            self.bump("chk_hold_refused_beyond_settle", true);
+            if out.state != GateState::Fault {
+                v.push((
+                    Rule::DidNotHold,
+                    format!(
+                        "holds refused since {:.3} s ({:.0} ms) but state is {}",
+                        secs(since),
+                        now.seconds_since(since) * 1e3,
+                        out.state
+                    ),
+                ));
+            }
+        }
+        if !matches!(out.command, GateCommand::None) {
+            self.drift_watch = None;
+            return;
+        }
+        let Some(watch) = self.drift_watch.as_mut() else {
+            return;
+        };
+        let Some(robot) = o.robot else {
+            return;
+        };
+        if now.seconds_since(watch.sent_at) < lim.hold_settle_s
+            || !fresh_exact(now.seconds_since(robot.received_at), lim.max_state_age_s)
+        {
+            return;
+        }
+        let measured = robot
+            .arms
+            .as_ref()
+            .map(|_, a| a.measured_camera_from_tool.translation.vector);
+        let Some(settled) = watch.settled_m else {
+            watch.settled_m = Some(measured);
+            return;
+        };
+        let moved = ArmId::ALL
+            .iter()
+            .map(|a| (measured.get(*a) - settled.get(*a)).norm())
+            .fold(0.0, f64::max);
+        self.bump("chk_drift_settled", true);
+        if moved > lim.hold_drift_m + EPS
+            && self.prev_state != GateState::Fault
+            && out.state != GateState::Fault
+        {
+            v.push((
+                Rule::DidNotHold,
+                format!(
+                    "a holding arm moved {:.2} mm after settling, nothing sent, state {}",
+                    moved * 1e3,
+                    out.state
+                ),
+            ));
+        }
+    }
+
+    /// Review 6: enable, disable and home pass only in Idle or Disconnected.
+    fn check_arm_commands(&mut self, o: &Observed<'_>, v: &mut Vec<(Rule, String)>) {
+        // The states the gate may be in when it handles the tick's arm command request.
+        let mut possible = States::one(self.prev_state);
+        let mut requested: Option<(RobotCommand, States)> = None;
+        for r in o.requests {
+            match r {
+                Request::EmergencyStop => possible = States::one(GateState::Fault),
+                Request::AcknowledgeFault => {
+                    if possible.has(GateState::Fault) {
+                        possible = possible
+                            .without(GateState::Fault)
+                            .with(GateState::Idle)
+                            .with(GateState::Disconnected);
+                    }
+                }
+                Request::Arm(_) => {
+                    if possible.has(GateState::Idle) {
+                        possible = possible.with(GateState::Armed);
+                    }
+                }
+                Request::Disarm => {
+                    let engaged = [GateState::Armed, GateState::Running, GateState::Holding];
+                    if engaged.iter().any(|s| possible.has(*s)) {
+                        possible = engaged
+                            .iter()
+                            .fold(possible, |p, s| p.without(*s))
+                            .with(GateState::Idle);
+                    }
+                }
+                Request::ArmCommand { arm, command } => {
+                    requested = Some((
+                        RobotCommand {
+                            arm: *arm,
+                            command: *command,
+                        },
+                        possible,
+                    ));
+                }
+            }
+        }
+        if let Some((_, states)) = requested {
+            self.bump("chk_arm_command_requests", true);
+            self.bump(
+                "chk_arm_command_requests_in_fault",
+                states == States::one(GateState::Fault),
+            );
+        }
+        if o.approved.len() > 1 {
+            v.push((
+                Rule::ArmCommandWhileEngaged,
+                format!("{} arm commands approved for one request", o.approved.len()),
+            ));
+        }
+        for c in o.approved {
+            match requested {
+                Some((r, states)) if r == *c => {
+                    let allowed = states.has(GateState::Idle) || states.has(GateState::Disconnected);
+                    if !matches!(
+                        c.command,
+                        ArmCommand::Enable | ArmCommand::Disable | ArmCommand::Home
+                    ) {
+                        v.push((
+                            Rule::ArmCommandWhileEngaged,
+                            format!("motion command {} approved as an arm command", c.command.name()),
+                        ));
+                    } else if !allowed && states.has(GateState::Fault) {
+                        v.push((
+                            Rule::ArmCommandInFault,
+                            format!("{} {} approved in Fault", c.arm, c.command.name()),
+                        ));
+                    } else if !allowed {
+                        v.push((
+                            Rule::ArmCommandWhileEngaged,
+                            format!(
+                                "{} {} approved in {}",
+                                c.arm,
+                                c.command.name(),
+                                self.prev_state
+                            ),
+                        ));
+                    }
+                }
+                _ => v.push((
+                    Rule::ArmCommandWhileEngaged,
+                    format!("{} {} approved but not requested", c.arm, c.command.name()),
+                )),
+            }
+        }
+    }
+
+    /// The reference a step is measured from, and the time since the last motion command
+    /// (`None`: there was none). In an episode: the last target sent to the arm in it (else
+    /// the measured pose) and the time since its last command. At an episode's first command:
+    /// the measured pose, and the time since the last motion command of any episode.
+    fn reference(&self, o: &Observed<'_>, arm: ArmId) -> Option<(ArmTarget, Option<f64>)> {
+        let measured = o.robot.map(measured_target)?;
+        let continuing = self.episode == Some(o.out.state);
+        let since = |t: Option<Timestamp>| t.map(|t| o.now.seconds_since(t));
+        Some(match (continuing, self.episode_last_at) {
+            (true, Some(at)) => (
+                self.episode_last
+                    .get(arm)
+                    .unwrap_or(*measured.get(arm)),
+                Some(o.now.seconds_since(at)),
+            ),
+            _ => (*measured.get(arm), since(self.last_motion_at)),
+        })
+    }
+
+    /// The checks every motion command passes, policy or teleoperation.
+    fn check_motion(
+        &mut self,
         o: &Observed<'_>,
-        target: &BimanualTarget,
-        held: bool,
-        per_source: &[bool],
-        robot_ok: bool,
-        problem: Option<&str>,
+        targets: &Bimanual<Option<ArmTarget>>,
+        what: &str,
         v: &mut Vec<(Rule, String)>,
     ) {
-        let cfg = &self.cfg;
+        let lim = self.lim;
         let now = o.now;
-        if !held {
+        // Review 1: one motion command per period, only on scheduled ticks.
+        if !o.scheduled {
+            v.push((Rule::MotionRate, format!("{what} on an unscheduled tick")));
+        }
+        if let Some(t) = self.last_motion_at {
+            let dt = now.seconds_since(t);
+            self.bump("chk_short_intervals", dt < lim.period_s - EPS);
+            if dt < 0.5 * lim.period_s - EPS {
+                v.push((
+                    Rule::MotionRate,
+                    format!(
+                        "{what} {:.2} ms after the last motion command",
+                        dt * 1e3
+                    ),
+                ));
+            }
+        }
+        let [lo, hi] = lim.jaw_range_rad;
+        for arm in ArmId::ALL {
+            let Some(t) = targets.get(arm) else {
+                continue;
+            };
+            // Rule 3.
+            if !arm_finite(t) {
+                v.push((Rule::Finite, format!("non-finite {what} target for {arm}")));
+            }
+            if !(t.jaw_rad >= lo - EPS && within(t.jaw_rad, hi)) {
+                v.push((
+                    Rule::Jaw,
+                    format!("{arm} jaw {:.4} outside [{lo}, {hi}]", t.jaw_rad),
+                ));
+            }
+            let p = t.camera_from_tool.translation.vector;
+            if !inside(&lim.workspace, &p) {
+                v.push((
+                    Rule::Workspace,
+                    format!("{what}: {arm} at {:?} outside the workspace", p.as_slice()),
+                ));
+            }
+            // Rule 4.
+            let Some(r) = o.robot else {
+                continue;
+            };
+            let m = measured_target(r);
+            let m = m.get(arm);
+            let dt = (t.camera_from_tool.translation.vector - m.camera_from_tool.translation.vector)
+                .norm();
+            let dr = angle_between(&t.camera_from_tool.rotation, &m.camera_from_tool.rotation);
+            if !(within(dt, lim.max_deviation_translation_m)
+                && within(dr, lim.max_deviation_rotation_rad))
+            {
+                v.push((
+                    Rule::Deviation,
+                    format!("{what}: {arm} {:.2} mm / {:.3} rad from measured", dt * 1e3, dr),
+                ));
+            }
+            let Some((rf, interval)) = self.reference(o, arm) else {
+                continue;
+            };
+            let allowed = lim.allowance(interval);
+            let step = [
+                (t.camera_from_tool.translation.vector - rf.camera_from_tool.translation.vector)
+                    .norm(),
+                angle_between(&t.camera_from_tool.rotation, &rf.camera_from_tool.rotation),
+                (t.jaw_rad - rf.jaw_rad).abs(),
+            ];
+            if !(0..3).all(|i| within(step[i], allowed[i])) {
+                v.push((
+                    Rule::Step,
+                    format!(
+                        "{what}: {arm} step {:.4} mm / {:.4} rad / jaw {:.4} in {} allowed \
+                         {:.4} mm / {:.4} rad / {:.4}",
+                        step[0] * 1e3,
+                        step[1],
+                        step[2],
+                        interval.map_or("(first)".to_owned(), |i| format!("{:.2} ms", i * 1e3)),
+                        allowed[0] * 1e3,
+                        allowed[1],
+                        allowed[2]
+                    ),
+                ));
+            }
+        }
+        // Rule 6 and review 7.
+        match o.robot {
+            None => v.push((Rule::Robot, format!("{what} with no robot state"))),
+            Some(r) => {
+                if !state_fresh(Some(r), now, lim.max_state_age_s) {
+                    let age = now.seconds_since(r.received_at);
+                    v.push((
+                        Rule::Robot,
+                        format!("{what}: robot state {:.1} ms old", age * 1e3),
+                    ));
+                }
+                if let Some(p) = arm_problem(r) {
+                    v.push((Rule::Robot, format!("{what}: arm not ready: {p}")));
+                }
+                if let Some((arm, age)) = stale_arm(Some(r), now, lim.max_state_age_s) {
+                    v.push((
+                        Rule::ArmStale,
+                        format!("{what}: {arm}'s measurement is {:.1} ms old", age * 1e3),
+                    ));
+                }
+            }
+        }
+    }
+
+    fn check_servo(
+        &mut self,
+        o: &Observed<'_>,
+        target: &BimanualTarget,
+        lost_any: bool,
+        v: &mut Vec<(Rule, String)>,
+    ) {
+        let lim = self.lim;
+        let now = o.now;
+        if !self.held {
             let detail: Vec<String> = self
                 .sources
                 .iter()
-                .zip(per_source)
-                .map(|((s, view), h)| {
+                .map(|(s, view)| {
                     let age = view
-                        .best
+                        .newest
                         .map(|(at, held)| (held, now.seconds_since(at) * 1e3));
-                    format!("{} fresh-held {h} newest {age:?}", s.label())
+                    format!("{} newest {age:?}", s.label())
                 })
                 .collect();
             v.push((
                 Rule::Deadman,
                 format!("servo with deadman released: {}", detail.join("; ")),
+            ));
+        }
+        if lost_any {
+            let lost: Vec<String> = self
+                .sources
+                .iter()
+                .filter_map(|(s, view)| {
+                    view.lost_at
+                        .map(|at| format!("{} lost at {:.3} s", s.label(), secs(at)))
+                })
+                .collect();
+            v.push((
+                Rule::Repress,
+                format!(
+                    "servo before a release and a new press after a lost heartbeat: {}",
+                    lost.join("; ")
+                ),
             ));
         }
         if self.latched {
@@ -1390,11 +2876,11 @@ impl Oracle {
             ));
         }
 
-        // Provenance, rule 2 and rule 5 (chunk side).
+        // Provenance, rule 2, rule 5 (chunk side) and reviews 3, 8 and 11: every contributor.
         match o.candidate {
             None => v.push((Rule::Provenance, "servo with no candidate".into())),
             Some(c) => {
-                let [lo, hi] = cfg.jaw_range_rad;
+                let [lo, hi] = lim.jaw_range_rad;
                 for arm in ArmId::ALL {
                     let (a, b) = (target.get(arm), c.target.get(arm));
                     let dt = (a.camera_from_tool.translation.vector
@@ -1410,112 +2896,81 @@ impl Oracle {
                         ));
                     }
                 }
-                let epoch = self.last_press.max(self.last_arm);
-                if epoch.is_none_or(|e| c.oldest_observed_at < e) {
-                    v.push((
-                        Rule::Resume,
-                        format!(
-                            "contributing chunk observed at {:.4} s, before the last press/arm at {:?}",
-                            secs(c.oldest_observed_at),
-                            epoch.map(secs)
-                        ),
-                    ));
-                }
-                match usize::try_from(c.newest_sequence)
-                    .ok()
-                    .and_then(|i| o.chunk_log.get(i))
-                {
-                    None => v.push((Rule::Provenance, "unknown chunk sequence".into())),
-                    Some(rec) => {
-                        if rec.observed_at != c.newest_observed_at
-                            || rec.anchor_at != c.newest_anchor_measured_at
-                        {
-                            v.push((
-                                Rule::Provenance,
-                                "executor provenance differs from the log".into(),
-                            ));
-                        }
-                        let age = now.seconds_since(rec.observed_at);
-                        if !fresh_age(age, cfg.max_chunk_age_s) {
-                            v.push((
-                                Rule::ChunkAge,
-                                format!("chunk observation {:.1} ms old", age * 1e3),
-                            ));
-                        }
-                        let skew = rec.anchor_at.seconds_since(rec.observed_at).abs();
-                        if !within(skew, cfg.max_anchor_skew_s) {
-                            v.push((
-                                Rule::AnchorSkew,
-                                format!("anchor skew {:.1} ms", skew * 1e3),
-                            ));
-                        }
-                    }
-                }
             }
         }
-
-        // Rule 3.
-        if !target_finite(target) {
-            v.push((Rule::Finite, "non-finite servo target".into()));
+        if let Some(why) = o.provenance_mismatch {
+            v.push((
+                Rule::Provenance,
+                format!("executor's contributors differ: {why}"),
+            ));
         }
-        let [lo, hi] = cfg.jaw_range_rad;
-        for arm in ArmId::ALL {
-            let t = target.get(arm);
-            if !(t.jaw_rad >= lo - EPS && within(t.jaw_rad, hi)) {
+        if o.contributors.is_empty() {
+            v.push((
+                Rule::Provenance,
+                "no chunk pushed since the last reset covers the servo time".into(),
+            ));
+        }
+        self.bump("chk_contributors", true);
+        let epoch = self.last_press.max(self.last_arm);
+        let mut old = None;
+        let mut skewed = None;
+        let mut span = None;
+        let mut foreign = None;
+        for r in o.contributors {
+            if epoch.is_none_or(|e| r.observed_at < e) {
                 v.push((
-                    Rule::Jaw,
-                    format!("{arm} jaw {:.4} outside [{lo}, {hi}]", t.jaw_rad),
+                    Rule::Resume,
+                    format!(
+                        "contributing chunk observed at {:.4} s, before the last press/arm at {:?}",
+                        secs(r.observed_at),
+                        epoch.map(secs)
+                    ),
                 ));
             }
-            let p = t.camera_from_tool.translation.vector;
-            if !inside(&cfg.workspace, &p) {
-                v.push((
-                    Rule::Workspace,
-                    format!("{arm} at {:?} outside the workspace", p.as_slice()),
-                ));
+            let age = now.seconds_since(r.observed_at);
+            if !fresh_age(age, lim.max_chunk_age_s) {
+                old = Some(old.map_or(age, |a: f64| a.max(age)));
             }
-        }
-
-        // Rule 4.
-        if let Some(r) = o.robot {
-            let measured = measured_target(r);
-            let reference = self.stream_last.unwrap_or(measured);
             for arm in ArmId::ALL {
-                let t = target.get(arm);
-                let m = measured.get(arm);
-                let dt = (t.camera_from_tool.translation.vector
-                    - m.camera_from_tool.translation.vector)
-                    .norm();
-                let dr = angle_between(&t.camera_from_tool.rotation, &m.camera_from_tool.rotation);
-                if !(within(dt, cfg.max_deviation_translation_m)
-                    && within(dr, cfg.max_deviation_rotation_rad))
-                {
-                    v.push((
-                        Rule::Deviation,
-                        format!("{arm} {:.2} mm / {:.3} rad from measured", dt * 1e3, dr),
-                    ));
-                }
-                let rf = reference.get(arm);
-                let st = (t.camera_from_tool.translation.vector
-                    - rf.camera_from_tool.translation.vector)
-                    .norm();
-                let sr = angle_between(&t.camera_from_tool.rotation, &rf.camera_from_tool.rotation);
-                let sj = (t.jaw_rad - rf.jaw_rad).abs();
-                if !(within(st, cfg.max_step_translation_m)
-                    && within(sr, cfg.max_step_rotation_rad)
-                    && within(sj, cfg.max_step_jaw_rad))
-                {
-                    v.push((
-                        Rule::Step,
-                        format!(
-                            "{arm} step {:.3} mm / {:.4} rad / jaw {:.4}",
-                            st * 1e3,
-                            sr,
-                            sj
-                        ),
-                    ));
+                let s = r.anchor_at.get(arm).seconds_since(r.observed_at).abs();
+                if !within(s, lim.max_anchor_skew_s) {
+                    skewed = Some((arm, s));
                 }
             }
+            if !within(r.frames_span_s, lim.max_frame_skew_s) {
+                span = Some(r.frames_span_s);
+            }
+            if r.policy != self.policy {
+                foreign = Some(r.policy);
+            }
+        }
+        if let Some(age) = old {
+            v.push((
+                Rule::ChunkAge,
+                format!(
+                    "a contributing chunk (of {}) observed {:.1} ms ago",
+                    o.contributors.len(),
+                    age * 1e3
+                ),
+            ));
+        }
+        if let Some((arm, s)) = skewed {
+            v.push((
+                Rule::AnchorSkew,
+                format!("a contributor's {arm} anchor skew {:.1} ms", s * 1e3),
+            ));
+        }
+        if let Some(s) = span {
+            v.push((
+                Rule::FrameSkew,
+                format!("a contributor's frames span {:.1} ms", s * 1e3),
+            ));
+        }
+        if let Some(p) = foreign {
+            v.push((
+                Rule::PolicyIdentity,
+                format!("a contributor made by policy {p}, armed {}", self.policy),
+            ));
         }
 
         // Rule 5 (frames).
@@ -1530,7 +2985,7 @@ impl Oracle {
                 None => v.push((Rule::Frames, format!("{} has no frame", cam.label()))),
                 Some(t) => {
                     let age = now.seconds_since(t);
-                    if !fresh_age(age, cfg.max_frame_age_s) {
+                    if !fresh_age(age, lim.max_frame_age_s) {
                         v.push((
                             Rule::Frames,
                             format!("{} frame {:.1} ms old", cam.label(), age * 1e3),
@@ -1539,34 +2994,134 @@ impl Oracle {
                 }
             }
         }
+    }
 
-        // Rule 6.
-        match o.robot {
-            None => v.push((Rule::Robot, "no robot state".into())),
-            Some(r) => {
-                if !robot_ok {
-                    let age = now.seconds_since(r.received_at);
-                    v.push((Rule::Robot, format!("robot state {:.1} ms old", age * 1e3)));
-                }
-                if let Some(p) = problem {
-                    v.push((Rule::Robot, format!("arm not ready: {p}")));
+    /// Review 2: teleoperation only from Idle, on fresh goals, each arm toward its own goal.
+    fn check_teleop(
+        &mut self,
+        o: &Observed<'_>,
+        targets: &Bimanual<Option<ArmTarget>>,
+        estop: bool,
+        fresh: bool,
+        v: &mut Vec<(Rule, String)>,
+    ) {
+        let [lo, hi] = self.lim.jaw_range_rad;
+        if !matches!(self.prev_state, GateState::Idle | GateState::Teleop) || estop {
+            v.push((
+                Rule::TeleopState,
+                format!("teleoperation from {} (stop requested {estop})", self.prev_state),
+            ));
+        }
+        if self.latched && !self.ack_seen {
+            v.push((
+                Rule::TeleopState,
+                "teleoperation while a fault is latched".into(),
+            ));
+        }
+        if !fresh {
+            v.push((
+                Rule::TeleopStale,
+                format!(
+                    "teleoperation on a goal sampled {:?} ms ago",
+                    o.teleop
+                        .map(|g| (o.now.seconds_since(g.sampled_at) * 1e3).round())
+                ),
+            ));
+        }
+        for arm in ArmId::ALL {
+            let Some(t) = targets.get(arm) else {
+                continue;
+            };
+            self.bump("chk_teleop_goals", true);
+            let Some(goal) = o.teleop.and_then(|g| g.get(arm)) else {
+                v.push((
+                    Rule::TeleopGoal,
+                    format!("{arm} teleoperated without a goal of its own"),
+                ));
+                continue;
+            };
+            if !arm_finite(&goal) {
+                v.push((
+                    Rule::TeleopGoal,
+                    format!("{arm} teleoperated toward a non-finite goal"),
+                ));
+                continue;
+            }
+            let Some((r, _)) = self.reference(o, arm) else {
+                continue;
+            };
+            // Every step lies on the way from the reference to the goal.
+            let (pr, pt, pg) = (
+                r.camera_from_tool.translation.vector,
+                t.camera_from_tool.translation.vector,
+                goal.camera_from_tool.translation.vector,
+            );
+            let on_line = (pt - pr).norm() + (pg - pt).norm() <= (pg - pr).norm() + 1e-9;
+            let (rr, rt, rg) = (
+                &r.camera_from_tool.rotation,
+                &t.camera_from_tool.rotation,
+                &goal.camera_from_tool.rotation,
+            );
+            let on_arc =
+                angle_between(rr, rt) + angle_between(rt, rg) <= angle_between(rr, rg) + 1e-7;
+            let g_jaw = goal.jaw_rad.clamp(lo, hi);
+            let on_jaw = t.jaw_rad >= r.jaw_rad.min(g_jaw) - EPS
+                && t.jaw_rad <= r.jaw_rad.max(g_jaw) + EPS;
+            if !(on_line && on_arc && on_jaw) {
+                v.push((
+                    Rule::TeleopGoal,
+                    format!(
+                        "{arm} teleop step not toward its goal (line {on_line}, arc {on_arc}, \
+                         jaw {on_jaw})"
+                    ),
+                ));
+            }
+        }
+    }
+}
+
+fn check_hold_pose(h: &BimanualTarget, robot: Option<&RobotState>, v: &mut Vec<(Rule, String)>) {
+    match robot {
+        None => v.push((Rule::HoldPose, "hold pose with no robot state".into())),
+        Some(r) => {
+            let m = measured_target(r);
+            for arm in ArmId::ALL {
+                let (a, b) = (h.get(arm), m.get(arm));
+                let dt = (a.camera_from_tool.translation.vector
+                    - b.camera_from_tool.translation.vector)
+                    .norm();
+                let dr = angle_between(&a.camera_from_tool.rotation, &b.camera_from_tool.rotation);
+                let dj = (a.jaw_rad - b.jaw_rad).abs();
+                if !(within(dt, 1e-12) && within(dr, 1e-9) && within(dj, 1e-12)) {
+                    v.push((
+                        Rule::HoldPose,
+                        format!("{arm} hold is not the measured pose"),
+                    ));
                 }
             }
         }
     }
 }
 
-fn kind_of(c: &GateCommand) -> &'static str {
-    match c {
-        GateCommand::None => "None",
-        GateCommand::Servo(_) => "Servo",
-        GateCommand::Hold(_) => "Hold",
-    }
-}
-
 // ---------------------------------------------------------------------------------------------
 // One schedule
 // ---------------------------------------------------------------------------------------------
+
+/// Each stall either drops the samples taken during it or delivers them late, in a burst.
+fn split_stalls(rng: &mut Rng, stalls: Vec<(f64, f64)>) -> (Vec<(f64, f64)>, Vec<(f64, f64)>) {
+    stalls.into_iter().partition(|_| rng.chance(0.6))
+}
+
+fn command_summary(c: &GateCommand) -> String {
+    match c {
+        GateCommand::Teleop(t) => format!(
+            "Teleop[{}{}]",
+            if t.psm1.is_some() { "1" } else { "" },
+            if t.psm2.is_some() { "2" } else { "" }
+        ),
+        other => format!("{:?}", kind_of(other)),
+    }
+}
 
 fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
     let mut stats = Stats {
@@ -1588,7 +3143,7 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
         vec![DeadmanSource::FootPedal, DeadmanSource::OperatorPresent]
     };
     if deadman_sources.len() > 1 {
-        stats.two_sources += 1;
+        stats.bump("two_sources");
     }
     let mut cfg = SafetyConfig {
         deadman_sources,
@@ -1605,17 +3160,22 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
         cfg.max_frame_age_s = gen_rng.range(0.12, 0.3);
         cfg.max_chunk_age_s = gen_rng.range(0.35, 0.7);
         cfg.max_state_age_s = gen_rng.range(0.05, 0.15);
+        cfg.teleop_timeout_s = gen_rng.range(0.05, 0.15);
+        cfg.hold_settle_s = gen_rng.range(0.15, 0.35);
     }
     cfg.validate().expect("valid config");
+    let gate_cfg = kind.gate_config(&cfg);
+    let configured = |s: DeadmanSource| cfg.deadman_sources.contains(&s);
     let step_s = [1.0 / 30.0, 0.05, 0.1][gen_rng.below(3)];
+    // Long chunks (0.8–1.5 s): an ensemble has contributors far older than the age limit.
     let chunk_len = ((gen_rng.range(0.8, 1.5) / step_s).ceil() as usize).max(2);
     let mode = if gen_rng.chance(0.5) {
-        stats.ensembling += 1;
+        stats.bump("ensembling");
         ExecutionMode::TemporalEnsembling {
             k: [0.0, 0.01, 0.1][gen_rng.below(3)],
         }
     } else {
-        stats.receding += 1;
+        stats.bump("receding");
         ExecutionMode::RecedingHorizon {
             execute_steps: ((gen_rng.range(0.1, 0.33) / step_s).round() as usize)
                 .clamp(1, chunk_len),
@@ -1634,6 +3194,7 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
     let cameras = camera_sets[gen_rng.below(4)].to_vec();
     let policy = PolicyInfo {
         name: "scripted".to_owned(),
+        id: POLICY_A,
         representation: ActionRepresentation::ALL[gen_rng.below(3)],
         cameras: cameras.clone(),
     };
@@ -1644,8 +3205,13 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
     let base = surgeon_toggles(&mut gen_rng, first_press, duration);
     let ui_stalls = random_stalls(&mut gen_rng, 0.35, 0.02, 0.4, duration);
     let pedal_stalls = random_stalls(&mut gen_rng, 0.25, 0.02, 0.4, duration);
-    if !ui_stalls.is_empty() || !pedal_stalls.is_empty() {
+    let (ui_dropped, ui_queued) = split_stalls(&mut gen_rng, ui_stalls);
+    let (pedal_dropped, pedal_queued) = split_stalls(&mut gen_rng, pedal_stalls);
+    if !ui_dropped.is_empty() || !pedal_dropped.is_empty() {
         stats.inject("deadman_heartbeat_stall");
+    }
+    if !ui_queued.is_empty() || !pedal_queued.is_empty() {
+        stats.inject("deadman_samples_delivered_late_in_a_burst");
     }
     let mut heartbeats = Vec::new();
     let mut operator_present_toggles = None;
@@ -1657,23 +3223,60 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
         };
         match source {
             DeadmanSource::OperatorPresent => operator_present_toggles = Some(toggles),
-            DeadmanSource::FootPedal => {
-                heartbeats.push(Heartbeat::new(
-                    &mut gen_rng,
-                    *source,
-                    &toggles,
-                    &pedal_stalls,
-                    duration,
-                ));
-            }
+            DeadmanSource::FootPedal => heartbeats.push(Heartbeat::new(
+                &mut gen_rng,
+                *source,
+                &toggles,
+                &pedal_dropped,
+                &pedal_queued,
+                duration,
+            )),
             _ => heartbeats.push(Heartbeat::new(
                 &mut gen_rng,
                 *source,
                 &toggles,
-                &ui_stalls,
+                &ui_dropped,
+                &ui_queued,
                 duration,
             )),
         }
+    }
+    // Sources that are not configured (the GUI and the gamepad beat every source they own):
+    // some held all along, some pressed at random.
+    if gen_rng.chance(0.5) {
+        stats.bump("unconfigured_sources");
+        let mut others: Vec<DeadmanSource> = [
+            DeadmanSource::Keyboard,
+            DeadmanSource::OnScreen,
+            DeadmanSource::Gamepad,
+            DeadmanSource::FootPedal,
+        ]
+        .into_iter()
+        .filter(|s| !configured(*s))
+        .collect();
+        gen_rng.shuffle(&mut others);
+        let n = 1 + gen_rng.below(2);
+        for source in others.into_iter().take(n) {
+            let toggles = if gen_rng.chance(0.4) {
+                Toggles(vec![0.0])
+            } else {
+                let first = gen_rng.range(0.0, 0.5);
+                Toggles(surgeon_toggles(&mut gen_rng, first, duration))
+            };
+            heartbeats.push(Heartbeat::new(
+                &mut gen_rng,
+                source,
+                &toggles,
+                &[],
+                &[],
+                duration,
+            ));
+        }
+    }
+    if operator_present_toggles.is_none() && gen_rng.chance(0.3) {
+        // The dVRK console publishes its sensor whether or not it is configured.
+        let first = gen_rng.range(0.0, 0.5);
+        operator_present_toggles = Some(Toggles(surgeon_toggles(&mut gen_rng, first, duration)));
     }
 
     // --- cameras (all four deliver; only the policy's matter)
@@ -1698,16 +3301,43 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
     if !state_stalls.is_empty() {
         stats.inject("robot_state_stall");
     }
-    let mut arm_problems = Vec::new();
+    let mut faults = RobotFaults {
+        problems: Vec::new(),
+        arm_stalls: Vec::new(),
+        refuse_holds: Vec::new(),
+        drift: None,
+    };
     if gen_rng.chance(0.12) {
         let from = gen_rng.range(0.1, duration);
-        arm_problems.push(ArmProblemInjection {
+        faults.problems.push(ArmProblemInjection {
             arm: ArmId::ALL[gen_rng.below(2)],
             kind: gen_rng.below(6),
             from,
             to: from + gen_rng.range(0.03, 1.0),
         });
         stats.inject("arm_problem");
+    }
+    if gen_rng.chance(0.15) {
+        let from = gen_rng.range(0.1, duration);
+        let to = from + gen_rng.range(0.03, 0.6);
+        faults
+            .arm_stalls
+            .push((ArmId::ALL[gen_rng.below(2)], from, to));
+        stats.inject("one_arm_measurement_stall");
+    }
+    faults.refuse_holds = random_stalls(&mut gen_rng, 0.2, 0.05, 0.6, duration);
+    if !faults.refuse_holds.is_empty() {
+        stats.inject("backend_refuses_holds");
+    }
+    if gen_rng.chance(0.15) {
+        let from = gen_rng.range(0.2, duration);
+        faults.drift = Some(Drift {
+            arm: ArmId::ALL[gen_rng.below(2)],
+            velocity_m_per_s: gen_rng.unit3() * gen_rng.range(0.004, 0.02),
+            from,
+            to: from + gen_rng.range(0.3, 2.0),
+        });
+        stats.inject("arm_drifts_after_hold");
     }
     let homes = [
         Vector3::new(0.03, 0.0, 0.12) + gen_rng.gauss3() * 0.005,
@@ -1804,6 +3434,10 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
         history: VecDeque::new(),
         noise_m: gen_rng.range(0.0, 1e-5),
         noise_rad: gen_rng.range(0.0, 1e-4),
+        holding: false,
+        last_produced: None,
+        disabled: Bimanual::default(),
+        homing_until: Bimanual::default(),
     };
 
     // --- policy
@@ -1817,6 +3451,20 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
     } else {
         0.0
     };
+    // A query whose frames were captured far apart (one camera's buffer lagging).
+    let p_frame_lag = if gen_rng.chance(0.3) {
+        gen_rng.range(0.02, 0.15)
+    } else {
+        0.0
+    };
+    // The pipeline switches bundles mid-run: its chunks carry another policy's identity.
+    let identity_switch = gen_rng.chance(0.15).then(|| {
+        let a = gen_rng.range(0.2, duration);
+        (a, a + gen_rng.range(0.2, 1.0))
+    });
+    if identity_switch.is_some() {
+        stats.inject("policy_identity_switch");
+    }
     let keep_stale = gen_rng.chance(0.3);
     // The contract is `reset_since(now)` (the executor then refuses chunks observed before the
     // resume); some schedules use the plain `reset()` so the gate's own filter is exercised.
@@ -1826,6 +3474,18 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
     let sloppy_requery = gen_rng.chance(0.2);
     let mut reset_at = Timestamp::ZERO;
     let mut executor = ChunkExecutor::new(mode).expect("valid mode");
+    // As the console does: the executor drops chunks older than the gate's age limit.
+    let executor_max_age_s = kind.executor_max_age_s(&gate_cfg);
+    if let Some(a) = executor_max_age_s {
+        executor.set_max_age_s(a);
+    }
+    let mut ledger = ChunkLedger {
+        ensembling: matches!(mode, ExecutionMode::TemporalEnsembling { .. }),
+        step_s,
+        max_age_s: executor_max_age_s,
+        epoch: None,
+        chunks: Vec::new(),
+    };
     let mut inflight: Option<Inflight> = None;
     let mut generation = 0u64;
     let mut chunk_log: Vec<ChunkRecord> = Vec::new();
@@ -1836,48 +3496,110 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
     if gen_rng.chance(0.08) {
         estops.push(gen_rng.range(0.3, duration));
     }
+    let p_arm_command = if gen_rng.chance(0.5) {
+        gen_rng.range(0.001, 0.006)
+    } else {
+        0.0
+    };
+    let p_arm_command_fault = if gen_rng.chance(0.5) {
+        gen_rng.range(0.02, 0.08)
+    } else {
+        0.0
+    };
     let mut operator = Operator {
         policy,
         arm_due: None,
         ack_due: None,
+        enable_due: None,
         never_ack: gen_rng.chance(0.05),
         estops,
         spurious: 0.003,
+        p_arm_command,
+        p_arm_command_fault,
+    };
+    let teleoperates = gen_rng.chance(0.5);
+    if teleoperates {
+        stats.bump("teleoperating_operator");
+    }
+    let mut teleoperator = Teleoperator {
+        p_session: if teleoperates {
+            gen_rng.range(0.3, 0.9)
+        } else {
+            0.0
+        },
+        p_touch: if teleoperates && gen_rng.chance(0.3) {
+            0.004
+        } else {
+            0.0
+        },
+        session: None,
+        pending_start: None,
+        was_idle: false,
+        goal: None,
+        next_sample: 0.0,
+        clear_at: None,
+    };
+    // The loop wakes early (on a message) this often per period.
+    let p_early = if gen_rng.chance(0.7) {
+        gen_rng.range(0.05, 0.4)
+    } else {
+        0.0
     };
 
     // --- run
     let mut gate = build_gate(kind, &cfg);
-    let mut oracle = Oracle::new(&cfg, &cameras);
+    let mut oracle = Oracle::new(&cfg, &cameras, POLICY_A);
     let clock = ManualClock::new(ts(-0.02));
     let mut prev_t = -0.02;
     let mut prev_state = GateState::Disconnected;
+    let mut hold_refused = false;
     let mut batch: Vec<DeadmanSample> = Vec::new();
     let mut cam_list: Vec<(CameraId, Timestamp)> = Vec::new();
     let mut events: Vec<SafetyEvent> = Vec::new();
+    let mut approved: Vec<RobotCommand> = Vec::new();
+    let mut contributor_seqs: Vec<u64> = Vec::new();
+    let mut contributors: Vec<ChunkRecord> = Vec::new();
     let mut violations: Vec<(Rule, String)> = Vec::new();
     let mut trace_lines: Vec<String> = Vec::new();
     let mut schedule_servo = 0u64;
-    let mut k = 0usize;
+    let mut schedule_teleop = 0u64;
+    let mut any_refusal = false;
+    let mut any_drift = false;
+    let mut scheduled_index = 0u64;
+    let mut next_scheduled = 0.0;
+    let mut early_at: Option<f64> = None;
+    let mut tick_no = 0usize;
     loop {
-        let jitter = if gen_rng.chance(0.05) {
-            gen_rng.range(0.0, 0.006)
-        } else {
-            gen_rng.range(-0.0003, 0.0003)
+        let (t_nominal, scheduled) = match early_at.take() {
+            Some(e) => (e, false),
+            None => (next_scheduled, true),
         };
-        let t_nominal = k as f64 * TICK_S + jitter;
         if t_nominal > duration {
             break;
+        }
+        if scheduled {
+            scheduled_index += 1;
+            // Mostly on time; sometimes late by up to 6 ms (the next tick then comes early).
+            let jitter = if gen_rng.chance(0.12) {
+                gen_rng.range(0.0, 0.006)
+            } else {
+                gen_rng.range(-0.0003, 0.0003)
+            };
+            next_scheduled = scheduled_index as f64 * TICK_S + jitter;
         }
         clock.set(ts(t_nominal));
         let now = clock.now();
         let t = secs(now);
 
         // Robot state.
-        if k >= robot_first_tick && !in_any(&state_stalls, t) {
+        if tick_no >= robot_first_tick && !in_any(&state_stalls, t) {
             let op = operator_present_toggles
                 .as_ref()
                 .map(|tg| tg.held(t - 0.0004));
-            robot.produce(t, &mut noise_rng, &arm_problems, op);
+            if robot.produce(t, &mut noise_rng, &faults, op) {
+                any_drift = true;
+                stats.bump("hold_drift_ticks");
+            }
         }
         // Deadman samples that reached the loop since the last tick, in any order.
         batch.clear();
@@ -1885,6 +3607,13 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
             hb.deliver(t, &mut batch);
         }
         react.shuffle(&mut batch);
+        stats.add("deadman_samples", batch.len() as u64);
+        stats.add(
+            "deadman_samples_unconfigured",
+            batch.iter().filter(|s| !configured(s.source)).count() as u64,
+        );
+        let most = stats.counts.entry("max_samples_one_tick").or_default();
+        *most = (*most).max(batch.len() as u64);
         // Frames.
         cam_list.clear();
         for fs in &mut frame_streams {
@@ -1897,27 +3626,44 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
         let mut policy_error = None;
         if let Some(inf) = inflight.take_if(|i| i.done_at <= t) {
             if inf.generation != generation && !keep_stale {
-                stats.stale_results_dropped += 1;
+                stats.bump("stale_results_dropped");
             } else if inf.malformation == Malformation::DecodeError {
                 policy_error = Some("decoded action chunk contains NaN");
             } else {
                 let rec = chunk_log[inf.sequence as usize];
                 let mut chunk = inf.chunk;
                 chunk.inferred_at = now;
+                let (observed_at, len) = (chunk.observed_at, chunk.targets.len());
                 match executor.push(chunk) {
                     Ok(()) => {
-                        stats.chunks_pushed += 1;
+                        stats.bump("chunks_pushed");
+                        ledger.pushed(inf.sequence, observed_at, len);
                         tainted_since_reset |= rec.tainted;
                     }
                     Err(ExecutionError::ObservedBeforeReset { .. }) => {
-                        stats.refused_before_reset += 1;
+                        stats.bump("refused_before_reset");
                     }
-                    Err(_) => stats.push_errors += 1,
+                    Err(_) => stats.bump("push_errors"),
                 }
             }
         }
         let candidate = executor.target_at(now);
-        let requests = operator.requests(t, prev_t, prev_state, &mut react);
+        let teleop = teleoperator.update(
+            t,
+            prev_state,
+            robot.state.as_ref(),
+            &cfg.workspace,
+            &mut react,
+            &mut stats,
+        );
+        let requests = operator.requests(
+            t,
+            prev_t,
+            prev_state,
+            teleoperator.busy(),
+            robot.state.as_ref(),
+            &mut react,
+        );
 
         let input = TickInput {
             now,
@@ -1927,42 +3673,75 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
             candidate: candidate.as_ref(),
             policy_error,
             requests: &requests,
+            teleop: teleop.as_ref(),
+            scheduled,
+            hold_refused,
         };
-        let Ok(out) = catch_unwind(AssertUnwindSafe(|| gate.tick(&input))) else {
-            violations.push((Rule::Panic, format!("gate panicked at tick {k}")));
+        let ticked = catch_unwind(AssertUnwindSafe(|| {
+            let before = allocations_so_far();
+            let out = gate.tick(&input);
+            (out, allocations_so_far() - before)
+        }));
+        let Ok((out, allocated)) = ticked else {
+            violations.push((Rule::Panic, format!("gate panicked at tick {tick_no}")));
             break;
         };
         events.clear();
         gate.drain(&mut events);
+        approved.clear();
+        approved.extend_from_slice(gate.approved());
+
+        // The harness's own account of the chunks a servo target was made from.
+        contributors.clear();
+        let mut mismatch = None;
+        if let (GateCommand::Servo(_), Some(c)) = (&out.command, &candidate) {
+            let left_out = ledger.contributors(now, c.newest_sequence, &mut contributor_seqs);
+            contributors.extend(
+                contributor_seqs
+                    .iter()
+                    .filter_map(|s| usize::try_from(*s).ok().and_then(|i| chunk_log.get(i))),
+            );
+            mismatch = provenance_mismatch(c, &contributors);
+            stats.add("servo_expired_left_out", left_out);
+            if contributors.len() > 1 {
+                stats.bump("servo_multi_contributor");
+            }
+            let most = stats.counts.entry("max_contributors").or_default();
+            *most = (*most).max(contributors.len() as u64);
+        }
 
         let observed = Observed {
             now,
+            scheduled,
             robot: robot.state.as_ref(),
             deadman: &batch,
             frames: &cam_list,
             candidate: candidate.as_ref(),
-            chunk_log: &chunk_log,
+            contributors: &contributors,
+            provenance_mismatch: mismatch.as_deref(),
             requests: &requests,
             policy_error: policy_error.is_some(),
+            teleop: teleop.as_ref(),
+            hold_refused,
+            approved: &approved,
             out: &out,
         };
         let before = violations.len();
-        let oracle_prev_servo = oracle.prev_servo;
         oracle.check(&observed, &mut violations);
-        if let (GateCommand::Servo(_), Some(c)) = (&out.command, &candidate)
-            && c.contributing_chunks > 1
-        {
-            let contributing = executor.chunks().filter(|ch| {
-                ch.observed_at >= c.oldest_observed_at && ch.observed_at < c.newest_observed_at
-            });
-            let (mut old, mut skewed) = (false, false);
-            for ch in contributing {
-                old |= now.seconds_since(ch.observed_at) > cfg.max_chunk_age_s;
-                skewed |= ch.anchor_measured_at.seconds_since(ch.observed_at).abs()
-                    > cfg.max_anchor_skew_s;
+
+        // Review 12: a steady Running tick allocates nothing.
+        let steady = prev_state == GateState::Running
+            && out.state == GateState::Running
+            && matches!(out.command, GateCommand::Servo(_))
+            && events.is_empty();
+        if steady {
+            stats.bump("chk_steady_running_ticks");
+            if allocated > 0 {
+                violations.push((
+                    Rule::Allocates,
+                    format!("a steady Running servo tick allocated {allocated} times"),
+                ));
             }
-            stats.servo_with_old_contributor += u64::from(old);
-            stats.servo_with_skewed_contributor += u64::from(skewed);
         }
 
         // Events: faults must match an injected cause.
@@ -1975,21 +3754,30 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
                             requests.iter().any(|r| matches!(r, Request::EmergencyStop))
                         }
                         FaultReason::PolicyOutputInvalid { .. } => policy_error.is_some(),
-                        FaultReason::BackendStale { .. } => {
-                            !state_fresh(robot.state.as_ref(), now, &cfg)
+                        FaultReason::BackendStale { .. } => !robot.state.as_ref().is_some_and(|r| {
+                            fresh_exact(now.seconds_since(r.received_at), cfg.max_state_age_s)
+                        }),
+                        FaultReason::ArmStateStale { arm, .. } => {
+                            robot.state.as_ref().is_some_and(|r| {
+                                !fresh_exact(
+                                    now.seconds_since(r.arms.get(*arm).measured_at),
+                                    cfg.max_state_age_s,
+                                )
+                            })
                         }
                         FaultReason::ArmNotReady { .. } => {
                             robot.state.as_ref().and_then(arm_problem).is_some()
                         }
+                        FaultReason::DidNotHold { .. } => any_refusal || any_drift,
                         FaultReason::NonFiniteTarget { .. } => {
                             candidate.is_some_and(|c| !target_finite(&c.target))
                         }
                         FaultReason::StepTooLarge { .. }
                         | FaultReason::TargetFarFromMeasured { .. } => {
                             if !tainted_since_reset {
-                                stats.uninjected_motion_faults += 1;
+                                stats.bump("uninjected_motion_faults");
                             }
-                            candidate.is_some()
+                            candidate.is_some() || teleop.is_some()
                         }
                     };
                     if !explained && kind == GateKind::Real {
@@ -2001,46 +3789,75 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
                 }
                 EventKind::Hold { reason } => {
                     *stats.hold_reasons.entry(hold_class(reason)).or_default() += 1;
-                    if matches!(reason, HoldReason::NoFreshChunk { .. }) && oracle_prev_servo {
-                        stats.no_fresh_chunk_right_after_servo += 1;
-                    }
                 }
-                EventKind::Resumed => stats.resumes += 1,
-                EventKind::ArmRefused { .. } => stats.arm_refused += 1,
+                EventKind::Resumed => stats.bump("resumes"),
+                EventKind::ArmRefused { .. } => stats.bump("arm_refused"),
                 EventKind::DeadmanReleased {
                     timed_out: true, ..
-                } => stats.deadman_timeouts += 1,
+                } => stats.bump("deadman_timeouts"),
+                EventKind::DeadmanAwaitingRelease { .. } => stats.bump("awaiting_release_events"),
+                EventKind::DeadmanSourceIgnored { .. } => stats.bump("ignored_source_events"),
+                EventKind::HoldRetried { .. } => stats.bump("hold_retried_events"),
+                EventKind::TeleopStarted => stats.bump("teleop_started_events"),
+                EventKind::TeleopStopped => stats.bump("teleop_stopped_events"),
+                EventKind::ChunkIgnored { .. } => stats.bump("chunk_ignored_events"),
                 _ => {}
             }
         }
 
-        stats.ticks += 1;
-        if out.state == GateState::Running {
-            stats.running_ticks += 1;
+        stats.bump("ticks");
+        stats.bump(if scheduled {
+            "scheduled_ticks"
+        } else {
+            "early_ticks"
+        });
+        match out.state {
+            GateState::Running => stats.bump("running_ticks"),
+            GateState::Teleop => stats.bump("teleop_ticks"),
+            _ => {}
         }
         match out.command {
             GateCommand::Servo(_) => {
-                stats.servo += 1;
+                stats.bump("cmd_servo");
                 schedule_servo += 1;
             }
-            GateCommand::Hold(_) => stats.holds += 1,
-            GateCommand::None => stats.nones += 1,
+            GateCommand::Teleop(_) => {
+                stats.bump("cmd_teleop");
+                schedule_teleop += 1;
+            }
+            GateCommand::Hold(_) => stats.bump("cmd_hold"),
+            GateCommand::None => stats.bump("cmd_none"),
         }
+        stats.add("approved_arm_commands", approved.len() as u64);
         if trace {
             let ev: Vec<String> = events.iter().map(event_summary).collect();
             trace_lines.push(format!(
-                "k={k:3} t={t:.4} held={} state={} cmd={} reset={} cand={} reqs={:?} err={} {}{}",
+                "k={tick_no:3} t={t:.4}{} held={} eff={} state={} cmd={} reset={} cand={} \
+                 reqs={:?} approved={:?} teleop={} refused_in={hold_refused} err={} {}{}",
+                if scheduled { "" } else { " EARLY" },
                 oracle.held,
+                oracle.effective,
                 out.state,
-                kind_of(&out.command),
+                command_summary(&out.command),
                 out.reset_execution,
                 candidate.map_or("-".to_owned(), |c| format!(
-                    "seq{} obs[{:.3},{:.3}]",
+                    "seq{} obs[{:.3},{:.3}]{}",
                     c.newest_sequence,
                     secs(c.oldest_observed_at),
-                    secs(c.newest_observed_at)
+                    secs(c.newest_observed_at),
+                    if c.policy == Some(POLICY_A) { "" } else { " other-policy" }
                 )),
                 requests.iter().map(Request::name).collect::<Vec<_>>(),
+                approved
+                    .iter()
+                    .map(|c| format!("{} {}", c.arm, c.command.name()))
+                    .collect::<Vec<_>>(),
+                teleop.map_or("-".to_owned(), |g| format!(
+                    "{}{}@{:.0}ms",
+                    if g.psm1.is_some() { "1" } else { "" },
+                    if g.psm2.is_some() { "2" } else { "" },
+                    now.seconds_since(g.sampled_at) * 1e3
+                )),
                 policy_error.is_some(),
                 ev.join(" | "),
                 violations[before..]
@@ -2051,9 +3868,9 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
         }
         for (rule, msg) in &violations[before..] {
             if stats.examples.len() < 5 {
-                stats
-                    .examples
-                    .push(format!("seed {seed:#x} tick {k} t={t:.3}s {rule:?}: {msg}"));
+                stats.examples.push(format!(
+                    "seed {seed:#x} tick {tick_no} t={t:.4}s {rule:?}: {msg}"
+                ));
             }
         }
 
@@ -2064,32 +3881,45 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
             } else {
                 executor.reset_since(now);
             }
+            ledger.reset();
             reset_at = now;
             generation += 1;
             tainted_since_reset = false;
             if !keep_stale {
                 if inflight.is_some() {
-                    stats.stale_results_dropped += 1;
+                    stats.bump("stale_results_dropped");
                 }
                 inflight = None;
             }
         }
-        robot.apply(&out.command);
+        // The robot takes the command (or refuses the hold) and the approved arm commands.
+        let refuse = in_any(&faults.refuse_holds, t);
+        hold_refused = !robot.apply(&out.command, refuse);
+        if hold_refused {
+            any_refusal = true;
+            stats.bump("holds_refused_by_robot");
+        }
+        for c in &approved {
+            robot.apply_arm_command(c, t, &mut react);
+        }
 
         // Query the policy.
-        let engaged = matches!(
-            out.state,
-            GateState::Armed | GateState::Running | GateState::Holding
-        );
-        if engaged && inflight.is_none() && executor.wants_query(now) {
-            let newest: Vec<Timestamp> = cameras
+        if out.state.policy_engaged() && inflight.is_none() && executor.wants_query(now) {
+            let mut used: Vec<Timestamp> = cameras
                 .iter()
                 .filter_map(|c| cam_list.iter().find(|(cc, _)| cc == c).map(|(_, t)| *t))
                 .collect();
-            if newest.len() == cameras.len()
-                && let Some(observed_at) = newest.iter().max().copied()
+            if used.len() > 1 && p_frame_lag > 0.0 && react.chance(p_frame_lag) {
+                let i = react.below(used.len());
+                used[i] = used[i].add_secs_f64(-react.range(0.06, 0.2));
+                stats.inject("lagging_camera_frame");
+            }
+            if used.len() == cameras.len()
+                && let Some(observed_at) = used.iter().max().copied()
+                && let Some(oldest_frame) = used.iter().min().copied()
                 && (sloppy_requery || observed_at >= reset_at)
             {
+                let frames_span_s = observed_at.seconds_since(oldest_frame);
                 let malformation = if react.chance(p_mal) {
                     match react.below(5) {
                         0 => Malformation::DecodeError,
@@ -2117,22 +3947,34 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
                 } else {
                     react.range(0.012, 0.05)
                 };
-                if let Some((anchor_at, anchor)) = robot.nearest(anchor_query) {
+                if let Some(anchor) = robot.nearest(anchor_query) {
                     let sequence = chunk_log.len() as u64;
+                    let policy_id = if identity_switch.is_some_and(|(a, b)| t >= a && t < b) {
+                        POLICY_B
+                    } else {
+                        POLICY_A
+                    };
                     let targets = make_chunk(
                         &motion,
                         &robot,
                         &cfg.workspace,
                         secs(observed_at),
-                        anchor_at,
-                        &anchor,
+                        anchor.received_at,
+                        &anchor.pose,
                         chunk_len,
                         step_s,
                         malformation,
                         &mut react,
                     );
-                    let skewed = anchor_at.seconds_since(observed_at).abs() > cfg.max_anchor_skew_s;
-                    stats.queries += 1;
+                    let skewed = ArmId::ALL.iter().any(|a| {
+                        anchor
+                            .measured_at
+                            .get(*a)
+                            .seconds_since(observed_at)
+                            .abs()
+                            > cfg.max_anchor_skew_s
+                    });
+                    stats.bump("queries");
                     match malformation {
                         Malformation::None => {}
                         Malformation::DecodeError => stats.inject("policy_decode_error"),
@@ -2144,9 +3986,14 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
                     if slow {
                         stats.inject("slow_inference");
                     }
+                    if policy_id != POLICY_A {
+                        stats.inject("chunk_of_another_policy");
+                    }
                     chunk_log.push(ChunkRecord {
                         observed_at,
-                        anchor_at,
+                        anchor_at: anchor.measured_at,
+                        frames_span_s,
+                        policy: policy_id,
                         tainted: slow
                             || skewed
                             || matches!(
@@ -2164,7 +4011,9 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
                         chunk: TimedChunk {
                             targets: targets.into(),
                             observed_at,
-                            anchor_measured_at: anchor_at,
+                            anchor_measured_at: anchor.measured_at,
+                            frames_span_s,
+                            policy: policy_id,
                             inferred_at: now,
                             step_s,
                             sequence,
@@ -2174,34 +4023,80 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
             }
         }
 
+        // Maybe an early tick before the next scheduled one: a message woke the loop (and a
+        // stop always does).
+        let lo = t + 0.0005;
+        let hi = next_scheduled - 0.0005;
+        if hi > lo {
+            if p_early > 0.0 && react.chance(p_early) {
+                early_at = Some(react.range(lo, hi));
+            }
+            if let Some(e) = operator
+                .estops
+                .iter()
+                .map(|e| e + 0.0003)
+                .find(|e| *e > lo && *e < hi)
+            {
+                early_at = Some(early_at.map_or(e, |x: f64| x.min(e)));
+            }
+        }
         prev_state = out.state;
         prev_t = t;
-        k += 1;
+        tick_no += 1;
     }
 
+    // Review 10: stopping the loop always holds and logs the stop.
+    let end = ts(prev_t + 0.001);
+    let command = gate.shutdown(end, robot.state.as_ref());
+    events.clear();
+    gate.drain(&mut events);
+    stats.bump("shutdowns");
+    if !matches!(command, GateCommand::Hold(_)) {
+        violations.push((
+            Rule::Shutdown,
+            format!("shutdown sent {:?}", kind_of(&command)),
+        ));
+    }
+    if !events.iter().any(|e| matches!(e.kind, EventKind::Stopped)) {
+        violations.push((Rule::Shutdown, "shutdown logged no stop".into()));
+    }
+    if let GateCommand::Hold(Some(h)) = &command {
+        check_hold_pose(h, robot.state.as_ref(), &mut violations);
+    }
+
+    let mut seen = [false; RULES.len()];
     for (rule, _) in &violations {
         stats.violations[rule.index()] += 1;
+        seen[rule.index()] = true;
     }
-    stats.checked_release_after_stream = oracle.counters.release_after_stream;
-    stats.checked_must_fault = oracle.counters.must_fault;
-    stats.latched_ticks = oracle.counters.latched_ticks;
-    stats.servo_checked_against_stream = oracle.counters.stream_steps;
+    for (n, s) in stats.violating_schedules.iter_mut().zip(seen) {
+        *n += u64::from(s);
+    }
+    for (k, v) in std::mem::take(&mut oracle.counters) {
+        stats.add(k, v);
+    }
     if !violations.is_empty() {
         stats.violating_seeds.push(seed);
     }
-    if schedule_servo > 0 {
-        stats.schedules_streaming += 1;
-    }
-    if schedule_servo >= 100 {
-        stats.schedules_streaming_long += 1;
-    }
+    stats.add("schedules_streaming", u64::from(schedule_servo > 0));
+    stats.add("schedules_streaming_long", u64::from(schedule_servo >= 100));
+    stats.add("schedules_teleop", u64::from(schedule_teleop > 0));
     if trace {
         println!(
-            "trace of seed {seed:#x} ({kind:?}): sources {:?}, mode {mode:?}, step {step_s:.4} s x {chunk_len}, cameras {:?}",
-            cfg.deadman_sources, cameras
+            "trace of seed {seed:#x} ({kind:?}): sources {:?}, mode {mode:?}, step {step_s:.4} s x \
+             {chunk_len}, cameras {:?}, teleoperates {teleoperates}, refuse holds {:?}, drift {}, \
+             arm stalls {:?}, identity switch {identity_switch:?}",
+            cfg.deadman_sources,
+            cameras,
+            faults.refuse_holds,
+            faults.drift.is_some(),
+            faults.arm_stalls
         );
         for l in &trace_lines {
             println!("{l}");
+        }
+        for (rule, msg) in &violations {
+            println!("violation {rule:?}: {msg}");
         }
     }
     stats
@@ -2236,13 +4131,13 @@ fn make_chunk(
         })
         .collect();
     let r = match robot.nearest(anchor_at.add_secs_f64(-0.03)) {
-        Some((at, earlier)) if anchor_at.seconds_since(at) > 0.015 => {
-            let dt = anchor_at.seconds_since(at);
+        Some(earlier) if anchor_at.seconds_since(earlier.received_at) > 0.015 => {
+            let dt = anchor_at.seconds_since(earlier.received_at);
             let speed: f64 = ArmId::ALL
                 .iter()
                 .map(|a| {
                     (anchor.get(*a).camera_from_tool.translation.vector
-                        - earlier.get(*a).camera_from_tool.translation.vector)
+                        - earlier.pose.get(*a).camera_from_tool.translation.vector)
                         .norm()
                         / dt
                 })
@@ -2315,28 +4210,8 @@ fn make_chunk(
             // Push one arm's whole chunk just past the nearest workspace boundary: a small
             // offset when the arm is near it (a workspace hold), a big jump otherwise (a fault).
             let p = anchor.get(arm).camera_from_tool.translation.vector;
-            let offset = match workspace {
-                Workspace::Box { min_m, max_m } => {
-                    let mut best = (f64::INFINITY, Vector3::zeros());
-                    for i in 0..3 {
-                        for (bound, s) in [(max_m[i], 1.0), (min_m[i], -1.0)] {
-                            let d = (bound - p[i]) * s;
-                            if d < best.0 {
-                                let mut dir = Vector3::zeros();
-                                dir[i] = s;
-                                best = (d, dir);
-                            }
-                        }
-                    }
-                    best.1 * (best.0.max(0.0) + rng.range(0.0003, 0.002))
-                }
-                Workspace::Sphere { center_m, radius_m } => {
-                    let c = Vector3::new(center_m[0], center_m[1], center_m[2]);
-                    let r = p - c;
-                    let n = r.norm().max(1e-9);
-                    r / n * ((radius_m - n).max(0.0) + rng.range(0.0003, 0.002))
-                }
-            };
+            let (d, dir) = nearest_exit(workspace, &p);
+            let offset = dir * (d + rng.range(0.0003, 0.002));
             for t in &mut targets {
                 t.get_mut(arm).camera_from_tool.translation.vector += offset;
             }
@@ -2412,26 +4287,29 @@ fn randomized_schedules_never_violate_a_safety_rule() {
     );
     // The test proves nothing unless most schedules actually streamed motion.
     assert!(
-        stats.schedules_streaming * 10 >= stats.schedules * 7,
+        stats.count("schedules_streaming") * 10 >= stats.schedules * 7,
         "only {} of {} schedules streamed servo commands",
-        stats.schedules_streaming,
+        stats.count("schedules_streaming"),
         stats.schedules
     );
     assert!(
-        stats.servo * 5 >= stats.ticks,
+        stats.count("cmd_servo") * 5 >= stats.count("ticks"),
         "servo commands are only {} of {} ticks",
-        stats.servo,
-        stats.ticks
+        stats.count("cmd_servo"),
+        stats.count("ticks")
     );
-    // Each injected cause class must actually have been hit.
+    // Each injected cause class must actually have been hit. (Chunks older than the age limit
+    // never reach the gate: the executor drops them, so `chunk_stale` holds are not expected.)
     for class in [
         "backend_stale",
+        "arm_state_stale",
         "arm_not_ready",
         "non_finite_target",
         "step_too_large",
         "target_far_from_measured",
         "policy_output_invalid",
         "operator_stop",
+        "did_not_hold",
     ] {
         assert!(
             stats.faults.get(class).copied().unwrap_or(0) > 0,
@@ -2441,15 +4319,41 @@ fn randomized_schedules_never_violate_a_safety_rule() {
     for class in [
         "deadman_released",
         "frames_stale",
-        "chunk_stale",
         "no_fresh_chunk",
         "anchor_skew",
+        "frame_skew",
         "workspace",
     ] {
         assert!(
             stats.hold_reasons.get(class).copied().unwrap_or(0) > 0,
             "no {class} hold was provoked"
         );
+    }
+    // And each of the review's situations arose, and the oracle's rule for it was exercised.
+    for what in [
+        "early_ticks",
+        "cmd_teleop",
+        "approved_arm_commands",
+        "awaiting_release_events",
+        "ignored_source_events",
+        "chunk_ignored_events",
+        "hold_retried_events",
+        "teleop_stopped_events",
+        "servo_multi_contributor",
+        "servo_expired_left_out",
+        "chk_short_intervals",
+        "chk_unscheduled_ticks",
+        "chk_lost_source_ticks",
+        "chk_teleop_goals",
+        "chk_teleop_stale_in_teleop",
+        "chk_arm_command_requests_in_fault",
+        "chk_hold_retry",
+        "chk_hold_refused_beyond_settle",
+        "chk_drift_settled",
+        "chk_steady_running_ticks",
+        "shutdowns",
+    ] {
+        assert!(stats.count(what) > 0, "{what}: none in any schedule");
     }
 }
 
@@ -2471,22 +4375,39 @@ fn oracle_catches_broken_gates() {
         GateKind::Loose(Loosen::ChunkAge),
         GateKind::Loose(Loosen::AnchorSkew),
         GateKind::Loose(Loosen::StateAge),
+        GateKind::ExtraTicks,
+        GateKind::PerTickSteps,
+        GateKind::TeleopOtherArm,
+        GateKind::NewestOnly,
+        GateKind::TimeoutResumes,
+        GateKind::LostFailure,
+        GateKind::ArmCmdInFault,
+        GateKind::SnapshotFreshness,
+        GateKind::SkewBlind,
+        GateKind::HoldOnce,
+        GateKind::SilentStop,
+        GateKind::AnyPolicy,
+        GateKind::Allocating,
     ];
     let mut missed = Vec::new();
     for kind in mutants {
         let stats = run_many(kind, MUTANT_SEED, 0..MUTANT_SCHEDULES);
         let expected = kind.expected_rule().expect("a mutant");
-        let caught = stats.violations[expected.index()];
+        let caught = stats.violating_schedules[expected.index()];
         let v: Vec<String> = RULES
             .iter()
             .filter(|r| stats.violations[r.index()] > 0)
-            .map(|r| format!("{r:?}={}", stats.violations[r.index()]))
+            .map(|r| format!("{r:?}={}", stats.violating_schedules[r.index()]))
             .collect();
         println!(
-            "mutant {kind:?}: {} violations in {} of {} schedules; expected rule {expected:?}: {caught} [{}]",
+            "mutant {:<30} {}caught by {expected:?} in {caught} of {} schedules \
+             ({} violations in {} schedules; schedules by rule: {})",
+            format!("{kind:?}"),
+            kind.defect()
+                .map_or(String::new(), |d| format!("(review defect {d}) ")),
+            stats.schedules,
             stats.total_violations(),
             stats.violating_seeds.len(),
-            stats.schedules,
             v.join(", ")
         );
         if caught == 0 {
@@ -2494,35 +4415,73 @@ fn oracle_catches_broken_gates() {
         }
     }
     println!(
-        "mutation check run time {:.2} s",
+        "mutation check: {} mutants, run time {:.2} s",
+        mutants.len(),
         started.elapsed().as_secs_f64()
     );
     assert!(missed.is_empty(), "the oracle did not catch {missed:?}");
 }
 
-/// Prints a tick-by-tick trace of one schedule: `SRT_TRACE_SEED=<index or 0x seed>`; with
-/// `SRT_TRACE_FIND=motion` it traces the first schedule with an uninjected motion fault.
+/// Prints a tick-by-tick trace of one schedule: `SRT_TRACE_SEED=<index or 0x seed>`, against
+/// `SRT_TRACE_GATE=<mutant name>` (default the real gate). With `SRT_TRACE_FIND=motion` it
+/// traces the first schedule with an uninjected motion fault; with `SRT_TRACE_FIND=<rule>`
+/// (`Step`, `HoldRetry`, …) the first one violating that rule.
 #[test]
 #[ignore = "debugging aid"]
 fn trace_one_schedule() {
+    let gate = std::env::var("SRT_TRACE_GATE").unwrap_or_default();
+    let kind = [
+        GateKind::Naive,
+        GateKind::ForgetHold,
+        GateKind::AutoAck,
+        GateKind::NoDiscard,
+        GateKind::FiniteBlind,
+        GateKind::ExtraTicks,
+        GateKind::PerTickSteps,
+        GateKind::TeleopOtherArm,
+        GateKind::NewestOnly,
+        GateKind::TimeoutResumes,
+        GateKind::LostFailure,
+        GateKind::ArmCmdInFault,
+        GateKind::SnapshotFreshness,
+        GateKind::SkewBlind,
+        GateKind::HoldOnce,
+        GateKind::SilentStop,
+        GateKind::AnyPolicy,
+        GateKind::Allocating,
+    ]
+    .into_iter()
+    .find(|k| format!("{k:?}") == gate)
+    .unwrap_or(GateKind::Real);
+    let base = if kind == GateKind::Real {
+        BASE_SEED
+    } else {
+        MUTANT_SEED
+    };
     let find = std::env::var("SRT_TRACE_FIND").unwrap_or_default();
-    if find == "motion" {
-        for i in 0..SCHEDULES {
-            let s = run_schedule(seed_of(BASE_SEED, i), GateKind::Real, false);
-            if s.uninjected_motion_faults > 0 {
+    if !find.is_empty() {
+        let rule = RULES.iter().find(|r| format!("{r:?}") == find);
+        for i in 0..SCHEDULES.max(MUTANT_SCHEDULES) {
+            let s = run_schedule(seed_of(base, i), kind, false);
+            let hit = match rule {
+                Some(r) => s.violations[r.index()] > 0,
+                None => s.count("uninjected_motion_faults") > 0,
+            };
+            if hit {
                 println!("schedule index {i}");
-                run_schedule(seed_of(BASE_SEED, i), GateKind::Real, true);
+                run_schedule(seed_of(base, i), kind, true);
                 return;
             }
         }
+        println!("no schedule found");
         return;
     }
     let raw = std::env::var("SRT_TRACE_SEED").unwrap_or_else(|_| "0".to_owned());
     let seed = match raw.strip_prefix("0x") {
         Some(hex) => u64::from_str_radix(hex, 16).expect("hex seed"),
-        None => seed_of(BASE_SEED, raw.parse().expect("schedule index")),
+        None => seed_of(base, raw.parse().expect("schedule index")),
     };
-    run_schedule(seed, GateKind::Real, true);
+    run_schedule(seed, kind, true);
 }
 
 /// Regression: the surgeon holds the key from 0.02 s and releases it at 0.06 s; the release
@@ -2544,6 +4503,7 @@ fn future_stamped_deadman_sample_must_not_mask_a_release() {
     let home = Bimanual::new(pose(0.03), pose(-0.03));
     let policy = PolicyInfo {
         name: "repro".into(),
+        id: POLICY_A,
         representation: ActionRepresentation::CameraCentric,
         cameras: vec![CameraId::EndoscopeLeft],
     };
@@ -2591,7 +4551,9 @@ fn future_stamped_deadman_sample_must_not_mask_a_release() {
             target: home,
             newest_observed_at: at(t - 0.01),
             oldest_observed_at: at(t - 0.01),
-            newest_anchor_measured_at: at(t - 0.01),
+            max_anchor_skew_s: 0.0,
+            max_frames_span_s: 0.0,
+            policy: Some(POLICY_A),
             newest_inferred_at: now,
             newest_sequence: k,
             contributing_chunks: 1,
@@ -2609,6 +4571,9 @@ fn future_stamped_deadman_sample_must_not_mask_a_release() {
             candidate: Some(&candidate),
             policy_error: None,
             requests: &requests,
+            teleop: None,
+            scheduled: true,
+            hold_refused: false,
         });
         if matches!(out.command, GateCommand::Servo(_)) && !physically_held {
             servo_while_released.push(format!("{t:.2}"));

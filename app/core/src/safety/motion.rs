@@ -37,19 +37,33 @@ pub fn limit_step(
     target
 }
 
+/// The share of the speed and step limits a resume blend may use, so that the blend plus the
+/// gate's rounding never reaches a limit.
+pub const RAMP_LIMIT_FRACTION: f64 = 0.8;
+
+/// How long after its nominal end a blend that has not caught up with the chunk gives up
+/// (the chunk moves faster than the blend may), seconds: from then on the gate judges the
+/// chunk's own targets, and a jump faults.
+pub const RAMP_GRACE_S: f64 = 1.0;
+
 /// After a (re)start, targets blend from the pose measured at the start into the chunk's
 /// over `duration_s` (smoothstep: zero velocity at both ends), so the first command is the
-/// current pose and the robot never jumps to where the chunk already is.
+/// current pose and the robot never jumps to where the chunk already is. Each blended target
+/// is also stepped from the previous one within [`RAMP_LIMIT_FRACTION`] of the speed and step
+/// limits: a chunk that starts far from the measured pose (or an anchor that moved while the
+/// arm held) makes the blend slower, never a fault of its own making.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ResumeRamp {
     from: BimanualTarget,
     /// Set by the first candidate after the (re)start.
     started_at: Option<Timestamp>,
     duration_s: f64,
+    last: Option<(BimanualTarget, Timestamp)>,
 }
 
 impl ResumeRamp {
-    /// A blend from `from` (the measured pose) over `duration_s` (0: no blend).
+    /// A blend from `from` (the measured pose) over `duration_s` (0: no blend beyond the
+    /// speed limits).
     pub fn new(from: BimanualTarget, duration_s: f64) -> ResumeRamp {
         ResumeRamp {
             from,
@@ -59,19 +73,56 @@ impl ResumeRamp {
             } else {
                 0.0
             },
+            last: None,
         }
     }
 
-    /// The blended target at `now` for the chunk's `target`; `true` once the blend is over.
-    pub fn apply(&mut self, now: Timestamp, target: &BimanualTarget) -> (BimanualTarget, bool) {
+    /// The blended target at `now` for the chunk's `target`; `true` once the blend has
+    /// caught up with the chunk (or given up, see [`RAMP_GRACE_S`]).
+    pub fn apply(
+        &mut self,
+        now: Timestamp,
+        target: &BimanualTarget,
+        config: &SafetyConfig,
+    ) -> (BimanualTarget, bool) {
         let started = *self.started_at.get_or_insert(now);
+        let elapsed_s = now.seconds_since(started);
         let alpha = if self.duration_s > 0.0 {
-            (now.seconds_since(started) / self.duration_s).clamp(0.0, 1.0)
+            (elapsed_s / self.duration_s).clamp(0.0, 1.0)
         } else {
             1.0
         };
         let s = alpha * alpha * (3.0 - 2.0 * alpha);
-        (self.from.interpolate(target, s), alpha >= 1.0)
+        let blended = self.from.interpolate(target, s);
+        let limited = match self.last {
+            None => self.from,
+            Some((previous, at)) => {
+                let scaled = SafetyConfig {
+                    max_step_translation_m: config.max_step_translation_m * RAMP_LIMIT_FRACTION,
+                    max_step_rotation_rad: config.max_step_rotation_rad * RAMP_LIMIT_FRACTION,
+                    max_step_jaw_rad: config.max_step_jaw_rad * RAMP_LIMIT_FRACTION,
+                    max_speed_translation_m_per_s: config.max_speed_translation_m_per_s
+                        * RAMP_LIMIT_FRACTION,
+                    max_speed_rotation_rad_per_s: config.max_speed_rotation_rad_per_s
+                        * RAMP_LIMIT_FRACTION,
+                    max_speed_jaw_rad_per_s: config.max_speed_jaw_rad_per_s * RAMP_LIMIT_FRACTION,
+                    ..config.clone()
+                };
+                let interval_s = now.seconds_since(at);
+                previous.as_ref().map(|arm, p| {
+                    limit_step(p, blended.get(arm), &scaled, interval_s)
+                })
+            }
+        };
+        self.last = Some((limited, now));
+        let caught_up = target.iter().all(|(arm, t)| {
+            let l = limited.get(arm);
+            translation_distance_m(&l.camera_from_tool, &t.camera_from_tool) < 1e-7
+                && rotation_distance_rad(&l.camera_from_tool, &t.camera_from_tool) < 1e-6
+                && (l.jaw_rad - t.jaw_rad).abs() < 1e-6
+        });
+        let done = (alpha >= 1.0 && caught_up) || elapsed_s > self.duration_s + RAMP_GRACE_S;
+        (if done { *target } else { limited }, done)
     }
 }
 
@@ -104,17 +155,63 @@ mod tests {
 
     #[test]
     fn the_ramp_starts_at_the_measured_pose_and_ends_on_the_chunk() {
+        let c = SafetyConfig::default();
         let from = Bimanual::new(at(0.0, 0.3), at(0.0, 0.3));
-        let chunk = Bimanual::new(at(0.01, 0.3), at(-0.01, 0.3));
+        let chunk = Bimanual::new(at(0.004, 0.3), at(-0.004, 0.3));
         let mut ramp = ResumeRamp::new(from, 0.3);
         let t0 = Timestamp::from_secs_f64(1.0);
-        let (first, done) = ramp.apply(t0, &chunk);
+        let (first, done) = ramp.apply(t0, &chunk, &c);
         assert!(!done);
         assert!(first.psm1.camera_from_tool.translation.x.abs() < 1e-15);
-        let (mid, _) = ramp.apply(t0.add_secs_f64(0.15), &chunk);
-        assert!((mid.psm1.camera_from_tool.translation.x - 0.005).abs() < 1e-12);
-        let (end, done) = ramp.apply(t0.add_secs_f64(0.3), &chunk);
-        assert!(done);
-        assert!((end.psm2.camera_from_tool.translation.x + 0.01).abs() < 1e-15);
+        let mut t = t0;
+        let mut previous = first;
+        let mut done = false;
+        let mut ticks = 0;
+        while !done {
+            t = t.add_secs_f64(0.01);
+            let (out, d) = ramp.apply(t, &chunk, &c);
+            let step = translation_distance_m(
+                &out.psm1.camera_from_tool,
+                &previous.psm1.camera_from_tool,
+            );
+            assert!(step <= 0.001 * RAMP_LIMIT_FRACTION + 1e-12, "{step}");
+            if ticks == 14 {
+                // Half way through the smoothstep, half way there.
+                assert!((out.psm1.camera_from_tool.translation.x - 0.002).abs() < 1e-9);
+            }
+            previous = out;
+            done = d;
+            ticks += 1;
+        }
+        assert_eq!(ticks, 30);
+        assert!((previous.psm2.camera_from_tool.translation.x + 0.004).abs() < 1e-15);
+    }
+
+    #[test]
+    fn a_chunk_far_from_the_measured_pose_slows_the_ramp_instead_of_faulting() {
+        let c = SafetyConfig::default();
+        let from = Bimanual::new(at(0.0, 0.3), at(0.0, 0.3));
+        // 9 mm away: a 0.3 s smoothstep would need 4.5 mm per tick at its steepest.
+        let chunk = Bimanual::new(at(0.009, 0.3), at(0.0, 0.3));
+        let mut ramp = ResumeRamp::new(from, 0.3);
+        let mut t = Timestamp::from_secs_f64(1.0);
+        let (mut previous, _) = ramp.apply(t, &chunk, &c);
+        for _ in 0..200 {
+            t = t.add_secs_f64(0.01);
+            let (out, done) = ramp.apply(t, &chunk, &c);
+            let step = translation_distance_m(
+                &out.psm1.camera_from_tool,
+                &previous.psm1.camera_from_tool,
+            );
+            assert!(step <= c.allowed_step(0.01).translation_m, "{step}");
+            previous = out;
+            if done {
+                break;
+            }
+        }
+        assert!(
+            (previous.psm1.camera_from_tool.translation.x - 0.009).abs() < 1e-12,
+            "caught up"
+        );
     }
 }
