@@ -11,9 +11,9 @@
 //! driven by an injected time, so every rule is testable with a manual clock; [`spawn`]
 //! runs it against a real one, and stopping it always tells the arms to hold.
 
+use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender, TrySendError};
-use std::sync::Arc;
 use std::time::Duration;
 
 use srt_core::backend::{ArmCommand, RobotBackend, RobotCommand, RobotState};
@@ -239,7 +239,7 @@ pub struct ControlSnapshot {
     pub servo_commands: u64,
     /// Hold commands sent since start.
     pub hold_commands: u64,
-    /// Whether teleoperation moved the arms this tick.
+    /// Whether the gate is teleoperating (fresh clutch goals stream through it).
     pub teleop_active: bool,
     /// Loop timing.
     pub stats: TickStats,
@@ -303,6 +303,8 @@ pub struct ControlLoop {
     robot: Option<RobotState>,
     backend_error: Option<String>,
     ramp: Option<ResumeRamp>,
+    /// The last policy target sent in this Running episode, and when.
+    last_servo: Option<(BimanualTarget, Timestamp)>,
     running_time_s: f64,
     last_tick_at: Option<Timestamp>,
     last_preview_at: Option<Timestamp>,
@@ -423,6 +425,7 @@ impl ControlLoop {
             robot: None,
             backend_error: None,
             ramp: None,
+            last_servo: None,
             running_time_s: 0.0,
             last_tick_at: None,
             last_preview_at: None,
@@ -551,11 +554,15 @@ impl ControlLoop {
     /// or a stop.
     fn is_urgent(&self, message: &ControlMessage) -> bool {
         match message {
+            // A release matters at once only while the policy streams.
             ControlMessage::Deadman(DeadmanSample {
                 held: false,
                 source,
                 ..
-            }) => self.config.safety.deadman_sources.contains(source),
+            }) => {
+                self.gate.state() == GateState::Running
+                    && self.config.safety.deadman_sources.contains(source)
+            }
             ControlMessage::Gate(Request::EmergencyStop) => true,
             _ => false,
         }
@@ -639,6 +646,16 @@ impl ControlLoop {
         } else {
             None
         };
+        // A target that comes back after a gap (inference was slow and every contributor
+        // expired) blends in from the last command sent, as after a press: the policy's plan
+        // moved on while the arm held still, and jumping to it would trip the step limit.
+        if candidate.is_some()
+            && self.ramp.is_none()
+            && let Some((last, at)) = self.last_servo
+            && now.seconds_since(at) > 1.5 * self.config.period_s
+        {
+            self.ramp = Some(ResumeRamp::new(last, self.config.resume_ramp_s));
+        }
         if let (Some(c), Some(ramp)) = (candidate.as_mut(), self.ramp.as_mut()) {
             let (blended, done) = ramp.apply(now, &c.target, &self.config.safety);
             c.target = blended;
@@ -671,6 +688,10 @@ impl ControlLoop {
                 .map(|r| ResumeRamp::new(measured_target(r), self.config.resume_ramp_s));
             self.query_restart = true;
         }
+        if output.state != GateState::Running {
+            // A resume blends from the measured pose, not from before the stop.
+            self.last_servo = None;
+        }
         if !matches!(
             output.state,
             GateState::Armed | GateState::Running | GateState::Holding
@@ -684,7 +705,8 @@ impl ControlLoop {
 
         // 6. Send: the arm commands the gate approved, then its motion decision.
         self.approved.clear();
-        self.approved.extend_from_slice(self.gate.approved_commands());
+        self.approved
+            .extend_from_slice(self.gate.approved_commands());
         for i in 0..self.approved.len() {
             let command = self.approved[i];
             self.send_one(now, command);
@@ -698,6 +720,7 @@ impl ControlLoop {
                     jaw_rad: target.get(arm).jaw_rad,
                 });
                 self.servo_commands += 1;
+                self.last_servo = Some((target, now));
                 (SentCommand::Servo(target), candidate)
             }
             GateCommand::Teleop(targets) => {
@@ -715,7 +738,6 @@ impl ControlLoop {
                         );
                     }
                 }
-                teleop_active = true;
                 (SentCommand::Teleop, None)
             }
             GateCommand::Hold(_) => {
@@ -725,6 +747,9 @@ impl ControlLoop {
             }
             GateCommand::None => (SentCommand::Nothing, None),
         };
+
+        // Teleoperation is a state of its own: active until its goals go stale.
+        teleop_active |= output.state == GateState::Teleop;
 
         // 7. Time and queries.
         if let Some(last) = self.last_tick_at
@@ -915,12 +940,12 @@ mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
     use super::*;
     use crate::bus::lock;
-    use std::sync::Mutex;
     use srt_core::backend::{ArmState, BackendError};
     use srt_core::execution::PolicyId;
     use srt_core::frames::{Bimanual, Pose};
     use srt_core::representation::ActionRepresentation;
     use srt_core::safety::{DeadmanSource, PolicyInfo};
+    use std::sync::Mutex;
 
     const TEST_POLICY: PolicyId = PolicyId(0x7E57);
 
@@ -1189,6 +1214,68 @@ mod tests {
         for _ in 0..40 {
             assert_eq!(rig.tick(Some(true)), GateState::Running);
         }
+    }
+
+    /// Slow inference: every contributor expired, the arm held its last goal, and the next
+    /// chunk starts where the policy's plan has moved on to. It blends in; no jump, no fault.
+    #[test]
+    fn a_target_returning_after_a_gap_blends_in_from_the_last_command() {
+        let mut rig = Rig::new();
+        rig.run();
+        let put = |rig: &Rig, ahead_m: f64, steps: u32| {
+            let measured = rig.fake.measured();
+            let targets: Vec<BimanualTarget> = (0..steps)
+                .map(|j| {
+                    measured.map(|_, p| {
+                        ArmTarget::new(
+                            Pose::translation(ahead_m + 0.0003 * f64::from(j), 0.0, 0.0) * p,
+                            0.3,
+                        )
+                    })
+                })
+                .collect();
+            rig.handles.chunks.put(TimedChunk {
+                targets: targets.into(),
+                observed_at: rig.t,
+                anchor_measured_at: Bimanual::new(rig.t, rig.t),
+                frames_span_s: 0.0,
+                policy: TEST_POLICY,
+                inferred_at: rig.t,
+                step_s: 0.01,
+                sequence: 99,
+            });
+        };
+        // Chunks stop coming; the queued ones run out (0.5 s of steps at most).
+        let mut ticks_without = 0;
+        while rig.handles.snapshot().last_sent != SentCommand::Nothing || ticks_without == 0 {
+            rig.tick(Some(true));
+            ticks_without += 1;
+            assert!(ticks_without < 60, "the queued chunks never ran out");
+        }
+        for _ in 0..15 {
+            assert_eq!(rig.tick(Some(true)), GateState::Running);
+        }
+        let before = rig.fake.measured();
+        // The plan moved on by 4 mm meanwhile.
+        put(&rig, 0.004, 50);
+        let mut previous = before;
+        for _ in 0..40 {
+            assert_eq!(
+                rig.tick(Some(true)),
+                GateState::Running,
+                "{:?}",
+                rig.handles.snapshot().gate
+            );
+            let now = rig.fake.measured();
+            let step = srt_core::frames::translation_distance_m(&now.psm1, &previous.psm1);
+            assert!(step <= 0.001, "stepped {step} m after the gap");
+            previous = now;
+        }
+        let moved = srt_core::frames::translation_distance_m(&previous.psm1, &before.psm1);
+        assert!(
+            moved > 0.004,
+            "it caught up with the chunk: moved {moved} m"
+        );
     }
 
     #[test]

@@ -570,7 +570,10 @@ impl ConsoleApp {
                 // A lost heartbeat never resumes by itself: say what the surgeon must do.
                 ui.colored_label(
                     theme::WARNING,
-                    format!("heartbeat lost ({}): release and press again", names.join(", ")),
+                    format!(
+                        "heartbeat lost ({}): release and press again",
+                        names.join(", ")
+                    ),
                 );
             }
             ui.separator();

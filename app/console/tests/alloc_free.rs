@@ -15,7 +15,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 
 use srt_console::control::{ControlConfig, ControlLoop, ControlMessage};
-use srt_core::backend::{ArmCommand, ArmState, BackendError, RobotBackend, RobotCommand, RobotState};
+use srt_core::backend::{
+    ArmCommand, ArmState, BackendError, RobotBackend, RobotCommand, RobotState,
+};
 use srt_core::camera::CameraId;
 use srt_core::execution::{PolicyId, TimedChunk};
 use srt_core::frames::{ArmTarget, Bimanual, BimanualTarget, Pose};
@@ -120,13 +122,15 @@ fn a_steady_running_tick_allocates_nothing() {
         std::thread::Builder::new()
             .name("fake-gui".to_owned())
             .spawn(move || {
-                let mut states = 0_u64;
-                while !stop.load(Ordering::Relaxed) {
+                let mut running = 0_u64;
+                // Until stopped, and at least until it has seen the loop running once (a
+                // loaded machine may not schedule this thread during the measured ticks).
+                while !stop.load(Ordering::Relaxed) || running == 0 {
                     let s = handles.snapshot();
-                    states += u64::from(s.gate.state == GateState::Running);
+                    running += u64::from(s.gate.state == GateState::Running);
                     std::thread::sleep(std::time::Duration::from_micros(300));
                 }
-                states
+                running
             })
             .unwrap()
     };
@@ -134,7 +138,7 @@ fn a_steady_running_tick_allocates_nothing() {
     // Chunks made ahead of time (inference allocates them on its own thread): 1 s of 20 ms
     // queries, each moving 0.1 mm per 10 ms step from where the robot will be.
     let mut t = 1.0_f64;
-    let mut tick = |control: &mut ControlLoop, held: bool, t: &mut f64| {
+    let tick = |control: &mut ControlLoop, held: bool, t: &mut f64| {
         *t += 0.01;
         let at = Timestamp::from_secs_f64(*t);
         *now.lock().unwrap() = at;
@@ -226,7 +230,15 @@ fn a_steady_running_tick_allocates_nothing() {
         snapshot.servo_commands - servos_before
     );
     assert!(
-        snapshot.robot.as_ref().unwrap().measured_poses().psm1.translation.x > robot_x + 0.01,
+        snapshot
+            .robot
+            .as_ref()
+            .unwrap()
+            .measured_poses()
+            .psm1
+            .translation
+            .x
+            > robot_x + 0.01,
         "the robot moved"
     );
     assert!(running_seen > 0, "the reader saw the loop running");

@@ -49,8 +49,8 @@ use srt_core::frames::{ArmId, ArmTarget, Bimanual, BimanualTarget, pose_from_par
 use srt_core::representation::ActionRepresentation;
 use srt_core::safety::{
     DeadmanSample, DeadmanSource, EventKind, FaultReason, GateCommand, GateState, HoldReason,
-    PolicyInfo, Request, SafetyConfig, SafetyEvent, SafetyGate, TeleopGoal, TickInput,
-    TickOutput, Workspace,
+    PolicyInfo, Request, SafetyConfig, SafetyEvent, SafetyGate, TeleopGoal, TickInput, TickOutput,
+    Workspace,
 };
 use srt_core::time::{Clock, ManualClock, Timestamp};
 
@@ -112,9 +112,9 @@ static ALLOCATOR: CountingAllocator = CountingAllocator;
 // ---------------------------------------------------------------------------------------------
 
 /// Schedules run against the real gate.
-const SCHEDULES: u64 = 1_000;
+const SCHEDULES: u64 = 20_000;
 /// Schedules run against each broken gate in the mutation check.
-const MUTANT_SCHEDULES: u64 = 100;
+const MUTANT_SCHEDULES: u64 = 1_000;
 const BASE_SEED: u64 = 0x5AFE_7E57_0000_0000;
 const MUTANT_SEED: u64 = 0x0BAD_6A7E_0000_0000;
 /// Nominal control period (the gate's `control_period_s`).
@@ -513,7 +513,11 @@ impl Stats {
         for (a, b) in self.violations.iter_mut().zip(o.violations) {
             *a += b;
         }
-        for (a, b) in self.violating_schedules.iter_mut().zip(o.violating_schedules) {
+        for (a, b) in self
+            .violating_schedules
+            .iter_mut()
+            .zip(o.violating_schedules)
+        {
             *a += b;
         }
         for (k, v) in o.faults {
@@ -557,7 +561,12 @@ impl Stats {
         println!(
             "ticks {} ({})",
             self.count("ticks"),
-            self.line(&["scheduled_ticks", "early_ticks", "running_ticks", "teleop_ticks"])
+            self.line(&[
+                "scheduled_ticks",
+                "early_ticks",
+                "running_ticks",
+                "teleop_ticks"
+            ])
         );
         println!(
             "commands checked: {}",
@@ -946,7 +955,8 @@ impl Gate for MutantGate {
             }
             GateKind::NoDiscard => {
                 let now = input.now;
-                let faked = with_candidate(&|c| c.oldest_observed_at = c.oldest_observed_at.max(now));
+                let faked =
+                    with_candidate(&|c| c.oldest_observed_at = c.oldest_observed_at.max(now));
                 let mut out = self.gate.tick(&TickInput {
                     candidate: faked.as_ref(),
                     ..*input
@@ -1105,6 +1115,7 @@ impl Gate for MutantGate {
             self.gate.drain_events().for_each(drop);
             return GateCommand::None;
         }
+        self.events.extend(self.gate.drain_events());
         command
     }
 }
@@ -1365,11 +1376,7 @@ impl FakeRobot {
             && now_s >= d.from
             && now_s < d.to
         {
-            self.goal
-                .get_mut(d.arm)
-                .camera_from_tool
-                .translation
-                .vector += d.velocity_m_per_s * dt;
+            self.goal.get_mut(d.arm).camera_from_tool.translation.vector += d.velocity_m_per_s * dt;
             drifted = true;
         }
         let measured_at = ts(now_s - 0.0004);
@@ -1662,7 +1669,7 @@ impl TeleopSession {
         let until = t + if touch {
             rng.range(0.05, 0.3)
         } else {
-            rng.range(0.2, 1.2)
+            rng.range(0.15, 0.8)
         };
         let stall = rng.chance(0.35).then(|| {
             let a = rng.range(t, until);
@@ -1691,8 +1698,12 @@ impl TeleopSession {
             if self.kind == TeleopKind::NonFinite || glitch {
                 p.x = f64::NAN;
             }
-            let r = UnitQuaternion::from_scaled_axis(self.rotation[i]) * s.camera_from_tool.rotation;
-            Some(ArmTarget::new(pose_from_parts(p, r), s.jaw_rad + self.jaw[i]))
+            let r =
+                UnitQuaternion::from_scaled_axis(self.rotation[i]) * s.camera_from_tool.rotation;
+            Some(ArmTarget::new(
+                pose_from_parts(p, r),
+                s.jaw_rad + self.jaw[i],
+            ))
         };
         TeleopGoal {
             psm1: arm_goal(0),
@@ -2235,6 +2246,8 @@ struct Oracle {
     /// The last hold sent was refused and nothing has ended the gate's watch of it since.
     hold_unaccepted: bool,
     drift_watch: Option<DriftWatch>,
+    /// The last tick approved an arm command.
+    prev_approved: bool,
     counters: BTreeMap<&'static str, u64>,
 }
 
@@ -2265,6 +2278,7 @@ impl Oracle {
             refused_since: None,
             hold_unaccepted: false,
             drift_watch: None,
+            prev_approved: false,
             counters: BTreeMap::new(),
         }
     }
@@ -2510,9 +2524,12 @@ impl Oracle {
         if self.prev_state == GateState::Fault {
             self.refused_since = None;
         }
+        // (An arm command approved last tick ended the hold: the arm is meant to move.)
         let retry = self.prev_command == CommandKind::Hold
             && o.hold_refused
+            && !self.prev_approved
             && !matches!(out.state, GateState::Running | GateState::Teleop);
+        self.prev_approved = !o.approved.is_empty();
         self.bump("chk_hold_retry", retry);
         if retry && !matches!(out.command, GateCommand::Hold(_)) {
             v.push((
@@ -2531,10 +2548,7 @@ impl Oracle {
             self.drift_watch = None;
             return;
         }
-        if matches!(
-            out.command,
-            GateCommand::Servo(_) | GateCommand::Teleop(_)
-        ) {
+        if matches!(out.command, GateCommand::Servo(_) | GateCommand::Teleop(_)) {
             // Motion ends the gate's watch of any hold.
             self.refused_since = None;
             self.hold_unaccepted = false;
@@ -2600,12 +2614,12 @@ impl Oracle {
         }
     }
 
-    /// Review 6: enable, disable and home pass only in Idle or Disconnected.
-    fn check_arm_commands(&mut self, o: &Observed<'_>, v: &mut Vec<(Rule, String)>) {
-        // The states the gate may be in when it handles the tick's arm command request.
+    /// The states the gate may be in after each of the tick's requests: the arm command
+    /// requested (with the states when the gate handles it), and the states after all of them.
+    fn request_states(&self, requests: &[Request]) -> (Option<(RobotCommand, States)>, States) {
         let mut possible = States::one(self.prev_state);
         let mut requested: Option<(RobotCommand, States)> = None;
-        for r in o.requests {
+        for r in requests {
             match r {
                 Request::EmergencyStop => possible = States::one(GateState::Fault),
                 Request::AcknowledgeFault => {
@@ -2641,6 +2655,12 @@ impl Oracle {
                 }
             }
         }
+        (requested, possible)
+    }
+
+    /// Review 6: enable, disable and home pass only in Idle or Disconnected.
+    fn check_arm_commands(&mut self, o: &Observed<'_>, v: &mut Vec<(Rule, String)>) {
+        let (requested, _) = self.request_states(o.requests);
         if let Some((_, states)) = requested {
             self.bump("chk_arm_command_requests", true);
             self.bump(
@@ -2657,14 +2677,18 @@ impl Oracle {
         for c in o.approved {
             match requested {
                 Some((r, states)) if r == *c => {
-                    let allowed = states.has(GateState::Idle) || states.has(GateState::Disconnected);
+                    let allowed =
+                        states.has(GateState::Idle) || states.has(GateState::Disconnected);
                     if !matches!(
                         c.command,
                         ArmCommand::Enable | ArmCommand::Disable | ArmCommand::Home
                     ) {
                         v.push((
                             Rule::ArmCommandWhileEngaged,
-                            format!("motion command {} approved as an arm command", c.command.name()),
+                            format!(
+                                "motion command {} approved as an arm command",
+                                c.command.name()
+                            ),
                         ));
                     } else if !allowed && states.has(GateState::Fault) {
                         v.push((
@@ -2701,9 +2725,7 @@ impl Oracle {
         let since = |t: Option<Timestamp>| t.map(|t| o.now.seconds_since(t));
         Some(match (continuing, self.episode_last_at) {
             (true, Some(at)) => (
-                self.episode_last
-                    .get(arm)
-                    .unwrap_or(*measured.get(arm)),
+                self.episode_last.get(arm).unwrap_or(*measured.get(arm)),
                 Some(o.now.seconds_since(at)),
             ),
             _ => (*measured.get(arm), since(self.last_motion_at)),
@@ -2730,10 +2752,7 @@ impl Oracle {
             if dt < 0.5 * lim.period_s - EPS {
                 v.push((
                     Rule::MotionRate,
-                    format!(
-                        "{what} {:.2} ms after the last motion command",
-                        dt * 1e3
-                    ),
+                    format!("{what} {:.2} ms after the last motion command", dt * 1e3),
                 ));
             }
         }
@@ -2765,7 +2784,8 @@ impl Oracle {
             };
             let m = measured_target(r);
             let m = m.get(arm);
-            let dt = (t.camera_from_tool.translation.vector - m.camera_from_tool.translation.vector)
+            let dt = (t.camera_from_tool.translation.vector
+                - m.camera_from_tool.translation.vector)
                 .norm();
             let dr = angle_between(&t.camera_from_tool.rotation, &m.camera_from_tool.rotation);
             if !(within(dt, lim.max_deviation_translation_m)
@@ -2773,7 +2793,11 @@ impl Oracle {
             {
                 v.push((
                     Rule::Deviation,
-                    format!("{what}: {arm} {:.2} mm / {:.3} rad from measured", dt * 1e3, dr),
+                    format!(
+                        "{what}: {arm} {:.2} mm / {:.3} rad from measured",
+                        dt * 1e3,
+                        dr
+                    ),
                 ));
             }
             let Some((rf, interval)) = self.reference(o, arm) else {
@@ -3006,10 +3030,16 @@ impl Oracle {
         v: &mut Vec<(Rule, String)>,
     ) {
         let [lo, hi] = self.lim.jaw_range_rad;
-        if !matches!(self.prev_state, GateState::Idle | GateState::Teleop) || estop {
+        // The states the gate may be in once it has handled the tick's requests (an
+        // acknowledgement returns it to Idle, from where it may teleoperate at once).
+        let (_, after) = self.request_states(o.requests);
+        if !(after.has(GateState::Idle) || after.has(GateState::Teleop)) || estop {
             v.push((
                 Rule::TeleopState,
-                format!("teleoperation from {} (stop requested {estop})", self.prev_state),
+                format!(
+                    "teleoperation from {} (stop requested {estop})",
+                    self.prev_state
+                ),
             ));
         }
         if self.latched && !self.ack_seen {
@@ -3065,8 +3095,8 @@ impl Oracle {
             let on_arc =
                 angle_between(rr, rt) + angle_between(rt, rg) <= angle_between(rr, rg) + 1e-7;
             let g_jaw = goal.jaw_rad.clamp(lo, hi);
-            let on_jaw = t.jaw_rad >= r.jaw_rad.min(g_jaw) - EPS
-                && t.jaw_rad <= r.jaw_rad.max(g_jaw) + EPS;
+            let on_jaw =
+                t.jaw_rad >= r.jaw_rad.min(g_jaw) - EPS && t.jaw_rad <= r.jaw_rad.max(g_jaw) + EPS;
             if !(on_line && on_arc && on_jaw) {
                 v.push((
                     Rule::TeleopGoal,
@@ -3452,8 +3482,8 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
         0.0
     };
     // A query whose frames were captured far apart (one camera's buffer lagging).
-    let p_frame_lag = if gen_rng.chance(0.3) {
-        gen_rng.range(0.02, 0.15)
+    let p_frame_lag = if gen_rng.chance(0.25) {
+        gen_rng.range(0.01, 0.06)
     } else {
         0.0
     };
@@ -3523,7 +3553,7 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
     }
     let mut teleoperator = Teleoperator {
         p_session: if teleoperates {
-            gen_rng.range(0.3, 0.9)
+            gen_rng.range(0.2, 0.6)
         } else {
             0.0
         },
@@ -3569,6 +3599,9 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
     let mut next_scheduled = 0.0;
     let mut early_at: Option<f64> = None;
     let mut tick_no = 0usize;
+    // `SRT_EXAMPLES=<rule>`: the report's examples are of that rule only.
+    let example_filter = std::env::var("SRT_EXAMPLES").ok();
+    let mut last_events = String::new();
     loop {
         let (t_nominal, scheduled) = match early_at.take() {
             Some(e) => (e, false),
@@ -3754,9 +3787,11 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
                             requests.iter().any(|r| matches!(r, Request::EmergencyStop))
                         }
                         FaultReason::PolicyOutputInvalid { .. } => policy_error.is_some(),
-                        FaultReason::BackendStale { .. } => !robot.state.as_ref().is_some_and(|r| {
-                            fresh_exact(now.seconds_since(r.received_at), cfg.max_state_age_s)
-                        }),
+                        FaultReason::BackendStale { .. } => {
+                            !robot.state.as_ref().is_some_and(|r| {
+                                fresh_exact(now.seconds_since(r.received_at), cfg.max_state_age_s)
+                            })
+                        }
                         FaultReason::ArmStateStale { arm, .. } => {
                             robot.state.as_ref().is_some_and(|r| {
                                 !fresh_exact(
@@ -3845,7 +3880,11 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
                     c.newest_sequence,
                     secs(c.oldest_observed_at),
                     secs(c.newest_observed_at),
-                    if c.policy == Some(POLICY_A) { "" } else { " other-policy" }
+                    if c.policy == Some(POLICY_A) {
+                        ""
+                    } else {
+                        " other-policy"
+                    }
                 )),
                 requests.iter().map(Request::name).collect::<Vec<_>>(),
                 approved
@@ -3867,9 +3906,13 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
             ));
         }
         for (rule, msg) in &violations[before..] {
-            if stats.examples.len() < 5 {
+            if stats.examples.len() < 5
+                && example_filter
+                    .as_ref()
+                    .is_none_or(|f| *f == format!("{rule:?}"))
+            {
                 stats.examples.push(format!(
-                    "seed {seed:#x} tick {tick_no} t={t:.4}s {rule:?}: {msg}"
+                    "seed {seed:#x} tick {tick_no} t={t:.4}s {rule:?}: {msg} (last tick's events: {last_events})"
                 ));
             }
         }
@@ -3967,11 +4010,7 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
                         &mut react,
                     );
                     let skewed = ArmId::ALL.iter().any(|a| {
-                        anchor
-                            .measured_at
-                            .get(*a)
-                            .seconds_since(observed_at)
-                            .abs()
+                        anchor.measured_at.get(*a).seconds_since(observed_at).abs()
                             > cfg.max_anchor_skew_s
                     });
                     stats.bump("queries");
@@ -4039,6 +4078,13 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
             {
                 early_at = Some(early_at.map_or(e, |x: f64| x.min(e)));
             }
+        }
+        if example_filter.is_some() {
+            last_events = events
+                .iter()
+                .map(event_summary)
+                .collect::<Vec<_>>()
+                .join(" | ");
         }
         prev_state = out.state;
         prev_t = t;
@@ -4292,11 +4338,19 @@ fn randomized_schedules_never_violate_a_safety_rule() {
         stats.count("schedules_streaming"),
         stats.schedules
     );
+    // Early ticks never stream, and teleoperation takes some of the time.
     assert!(
-        stats.count("cmd_servo") * 5 >= stats.count("ticks"),
-        "servo commands are only {} of {} ticks",
+        stats.count("cmd_servo") * 6 >= stats.count("scheduled_ticks"),
+        "servo commands are only {} of {} scheduled ticks",
         stats.count("cmd_servo"),
-        stats.count("ticks")
+        stats.count("scheduled_ticks")
+    );
+    assert!(
+        (stats.count("cmd_servo") + stats.count("cmd_teleop")) * 4
+            >= stats.count("scheduled_ticks"),
+        "motion commands are only {} of {} scheduled ticks",
+        stats.count("cmd_servo") + stats.count("cmd_teleop"),
+        stats.count("scheduled_ticks")
     );
     // Each injected cause class must actually have been hit. (Chunks older than the age limit
     // never reach the gate: the executor drops them, so `chunk_stale` holds are not expected.)

@@ -37,6 +37,13 @@ impl PolicyId {
     }
 }
 
+impl PolicyId {
+    /// The low 32 bits as 8 hex digits, for logs and labels (like a short commit hash).
+    pub fn short(self) -> String {
+        format!("{:08x}", self.0 & 0xffff_ffff)
+    }
+}
+
 impl std::fmt::Display for PolicyId {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "{:016x}", self.0)
@@ -752,7 +759,8 @@ mod tests {
         ex.set_max_age_s(0.25);
         // Chunk q predicts x = q (a policy that changes its mind every query).
         for q in 0..6u64 {
-            ex.push(chunk(q, q as f64 * 0.1, 0.1, &[q as f64; 20])).unwrap();
+            ex.push(chunk(q, q as f64 * 0.1, 0.1, &[q as f64; 20]))
+                .unwrap();
         }
         // At 0.5 s the chunks observed at 0.0, 0.1 and 0.2 are older than 0.25 s.
         let t = ex.target_at(at(0.5)).unwrap();
@@ -763,7 +771,8 @@ mod tests {
         // Without the limit the oldest chunks are averaged in.
         let mut ex = ChunkExecutor::new(ExecutionMode::TemporalEnsembling { k: 0.0 }).unwrap();
         for q in 0..6u64 {
-            ex.push(chunk(q, q as f64 * 0.1, 0.1, &[q as f64; 20])).unwrap();
+            ex.push(chunk(q, q as f64 * 0.1, 0.1, &[q as f64; 20]))
+                .unwrap();
         }
         assert_eq!(ex.target_at(at(0.5)).unwrap().oldest_observed_at, at(0.0));
     }
@@ -801,7 +810,10 @@ mod tests {
         // ACT in the paper: 100 steps; at 30 Hz and a 0.5 s limit, 15 chunks are averaged.
         assert_eq!(check_timing(ens, 1.0 / 30.0, 100, 0.5, 0.05), Ok(15));
         let e = check_timing(ens, 0.5, 100, 0.5, 0.1).unwrap_err();
-        assert!(e.0.contains("max_chunk_age_s") && e.0.contains("600 ms"), "{e}");
+        assert!(
+            e.0.contains("max_chunk_age_s") && e.0.contains("600 ms"),
+            "{e}"
+        );
         let rh = ExecutionMode::RecedingHorizon { execute_steps: 8 };
         assert_eq!(check_timing(rh, 0.05, 32, 0.5, 0.05), Ok(1));
         let e = check_timing(rh, 0.1, 32, 0.5, 0.05).unwrap_err();

@@ -86,7 +86,7 @@ pub struct SafetyConfig {
     /// A deadman "held" sample counts only this long.
     pub deadman_timeout_s: f64,
     /// Which sources count as the deadman. Every one of them must be freshly held: any
-    /// configured source released means released (`shared/spec/safety.md`).
+    /// configured source released means released (`SAFETY.md`).
     pub deadman_sources: Vec<DeadmanSource>,
     /// Largest translation between two consecutive commands, metres, however long apart.
     pub max_step_translation_m: f64,

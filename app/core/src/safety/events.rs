@@ -486,7 +486,11 @@ impl fmt::Display for SafetyEvent {
                 policy,
                 id,
                 representation,
-            } => write!(f, "armed policy `{policy}` [{id}] ({representation})"),
+            } => write!(
+                f,
+                "armed policy `{policy}` ({representation}), id {}",
+                id.short()
+            ),
             EventKind::ArmRefused { reason } => write!(f, "arm refused: {reason}"),
             EventKind::Disarmed => write!(f, "disarmed"),
             EventKind::DeadmanPressed => write!(f, "deadman pressed"),
@@ -518,11 +522,9 @@ impl fmt::Display for SafetyEvent {
             EventKind::HoldRetried { attempts } => {
                 write!(f, "hold refused by the backend ({attempts}×); retrying")
             }
-            EventKind::HoldDrift { arm, moved_m } => write!(
-                f,
-                "{arm} moved {:.1} mm while holding",
-                moved_m * 1e3
-            ),
+            EventKind::HoldDrift { arm, moved_m } => {
+                write!(f, "{arm} moved {:.1} mm while holding", moved_m * 1e3)
+            }
             EventKind::TeleopStarted => write!(f, "teleoperation started"),
             EventKind::TeleopStopped => write!(f, "teleoperation stopped; holding"),
             EventKind::ChunkIgnored { reason } => write!(f, "chunk ignored: {reason}"),

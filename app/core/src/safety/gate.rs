@@ -633,7 +633,10 @@ impl SafetyGate {
                         ),
                     );
                 }
-                if !matches!(c, ArmCommand::Enable | ArmCommand::Disable | ArmCommand::Home) {
+                if !matches!(
+                    c,
+                    ArmCommand::Enable | ArmCommand::Disable | ArmCommand::Home
+                ) {
                     return ignored(self, "motion goes through the gate's checks".to_owned());
                 }
                 self.approved.push(RobotCommand {
@@ -669,10 +672,7 @@ impl SafetyGate {
 
         // Hard failures first: they latch from any engaged state (and teleoperation).
         if self.state.policy_engaged() || self.state == GateState::Teleop {
-            if let Some(detail) = input
-                .policy_error
-                .filter(|_| self.state.policy_engaged())
-            {
+            if let Some(detail) = input.policy_error.filter(|_| self.state.policy_engaged()) {
                 command = self.enter_fault(
                     input,
                     FaultReason::PolicyOutputInvalid {
@@ -740,8 +740,7 @@ impl SafetyGate {
             GateState::Fault => {}
         }
 
-        if input.teleop.is_some() && !matches!(self.state, GateState::Idle | GateState::Teleop)
-        {
+        if input.teleop.is_some() && !matches!(self.state, GateState::Idle | GateState::Teleop) {
             self.note_teleop_ignored(
                 now,
                 format!("teleoperation only from Idle; the state is {}", self.state),
@@ -966,10 +965,7 @@ impl SafetyGate {
             }
             let state = robot.arms.get(arm);
             let measured = ArmTarget::new(state.measured_camera_from_tool, state.measured_jaw_rad);
-            let reference = self
-                .last_sent
-                .and_then(|l| *l.get(arm))
-                .unwrap_or(measured);
+            let reference = self.last_sent.and_then(|l| *l.get(arm)).unwrap_or(measured);
             let stepped = limit_step(&reference, &wanted, &self.config, interval_s);
             let position = stepped.camera_from_tool.translation.vector;
             if !self.config.workspace.contains(&position.into()) {

@@ -1,4 +1,4 @@
-//! The safety gate of `SAFETY.md` (after `shared/spec/safety.md`): states, the deadman heartbeat, every check a
+//! The safety gate of `SAFETY.md`: states, the deadman heartbeat, every check a
 //! target passes before it reaches the backend, fault latching and acknowledgement, and the
 //! event log.
 //!

@@ -109,9 +109,9 @@ impl ResumeRamp {
                     ..config.clone()
                 };
                 let interval_s = now.seconds_since(at);
-                previous.as_ref().map(|arm, p| {
-                    limit_step(p, blended.get(arm), &scaled, interval_s)
-                })
+                previous
+                    .as_ref()
+                    .map(|arm, p| limit_step(p, blended.get(arm), &scaled, interval_s))
             }
         };
         self.last = Some((limited, now));
@@ -170,10 +170,8 @@ mod tests {
         while !done {
             t = t.add_secs_f64(0.01);
             let (out, d) = ramp.apply(t, &chunk, &c);
-            let step = translation_distance_m(
-                &out.psm1.camera_from_tool,
-                &previous.psm1.camera_from_tool,
-            );
+            let step =
+                translation_distance_m(&out.psm1.camera_from_tool, &previous.psm1.camera_from_tool);
             assert!(step <= 0.001 * RAMP_LIMIT_FRACTION + 1e-12, "{step}");
             if ticks == 14 {
                 // Half way through the smoothstep, half way there.
@@ -199,10 +197,8 @@ mod tests {
         for _ in 0..200 {
             t = t.add_secs_f64(0.01);
             let (out, done) = ramp.apply(t, &chunk, &c);
-            let step = translation_distance_m(
-                &out.psm1.camera_from_tool,
-                &previous.psm1.camera_from_tool,
-            );
+            let step =
+                translation_distance_m(&out.psm1.camera_from_tool, &previous.psm1.camera_from_tool);
             assert!(step <= c.allowed_step(0.01).translation_m, "{step}");
             previous = out;
             if done {

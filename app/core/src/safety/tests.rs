@@ -1,4 +1,4 @@
-//! One test per rule of `shared/spec/safety.md`, each driven by an injected clock.
+//! One test per rule of `SAFETY.md`, each driven by an injected clock.
 
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -112,7 +112,13 @@ impl Fixture {
     fn tick_after(&mut self, dt_s: f64) -> TickOutput {
         self.clock.advance_s(dt_s);
         let now = self.now();
-        self.robot.arms.psm1.measured_camera_from_tool.translation.vector.x += self.drift_m;
+        self.robot
+            .arms
+            .psm1
+            .measured_camera_from_tool
+            .translation
+            .vector
+            .x += self.drift_m;
         if self.robot_alive {
             self.robot.received_at = now;
             self.robot.arms.psm1.measured_at = now;
@@ -422,8 +428,20 @@ fn pressing_again_resumes_from_the_current_pose() {
     assert!(is_hold(&f.tick()));
     // While holding, the tool settles 1.5 mm away from the last target (tissue pushed it;
     // backlash): "where it would have been" and "where it is" now differ.
-    f.robot.arms.psm1.measured_camera_from_tool.translation.vector.x -= 0.0015;
-    f.robot.arms.psm2.measured_camera_from_tool.translation.vector.x -= 0.0015;
+    f.robot
+        .arms
+        .psm1
+        .measured_camera_from_tool
+        .translation
+        .vector
+        .x -= 0.0015;
+    f.robot
+        .arms
+        .psm2
+        .measured_camera_from_tool
+        .translation
+        .vector
+        .x -= 0.0015;
     // A chunk made before the resume, continuing the old motion, must never run.
     let stale = f.candidate.expect("a candidate");
     f.ticks(5);
@@ -966,7 +984,7 @@ fn event_log_records_the_session_readably() {
     let joined = lines.join("\n");
     for needle in [
         "state Disconnected → Idle",
-        "armed policy `scripted-tissue-lift` [00000000000a11ce] (hybrid-relative)",
+        "armed policy `scripted-tissue-lift` (hybrid-relative), id 000a11ce",
         "deadman pressed",
         "resumed from the current pose",
         "deadman released (keyboard)",
@@ -1327,7 +1345,10 @@ fn each_arm_s_own_measurement_must_be_fresh() {
         f.fresh_candidate(0.0001);
         f.tick();
         ticks += 1;
-        assert!(ticks <= 11, "still running with PSM2 silent for {ticks} ticks");
+        assert!(
+            ticks <= 11,
+            "still running with PSM2 silent for {ticks} ticks"
+        );
     }
     assert!(
         matches!(
@@ -1346,7 +1367,9 @@ fn each_arm_s_own_measurement_must_be_fresh() {
     f.requests.push(Request::Arm(policy()));
     f.tick();
     assert_eq!(f.gate.state(), GateState::Idle);
-    assert!(f.has_event(|e| matches!(e, EventKind::ArmRefused { reason } if reason.contains("PSM2"))));
+    assert!(
+        f.has_event(|e| matches!(e, EventKind::ArmRefused { reason } if reason.contains("PSM2")))
+    );
 }
 
 /// Defect 8: the frames of one query may not be far apart.
@@ -1410,7 +1433,13 @@ fn an_arm_that_keeps_moving_after_a_hold_faults() {
         assert!(ticks < 20);
     }
     assert!(
-        matches!(f.fault(), Some(FaultReason::DidNotHold { arm: ArmId::Psm1, .. })),
+        matches!(
+            f.fault(),
+            Some(FaultReason::DidNotHold {
+                arm: ArmId::Psm1,
+                ..
+            })
+        ),
         "{:?}",
         f.fault()
     );
@@ -1483,10 +1512,8 @@ fn teleoperation_streams_through_the_gate_within_the_limits() {
         assert!(t.psm2.is_none(), "only the teleoperated arm moves");
         assert!(t.psm1.is_some());
     }
-    let moved = crate::frames::translation_distance_m(
-        &f.robot.arms.psm1.measured_camera_from_tool,
-        &start,
-    );
+    let moved =
+        crate::frames::translation_distance_m(&f.robot.arms.psm1.measured_camera_from_tool, &start);
     assert!((moved - 0.010).abs() < 1e-6, "10 ticks at 1 mm: {moved}");
     assert_eq!(f.robot.arms.psm2.measured_camera_from_tool, psm2_start);
     assert!(f.has_event(|e| matches!(e, EventKind::TeleopStarted)));
@@ -1522,7 +1549,9 @@ fn teleoperation_respects_the_workspace_and_the_armed_policy() {
     }
     let x = f.robot.arms.psm1.measured_camera_from_tool.translation.x;
     assert!(x <= 0.1 && x > 0.098, "{x}");
-    assert!(f.has_event(|e| matches!(e, EventKind::LimitHit { limit, .. } if limit.contains("workspace"))));
+    assert!(f.has_event(
+        |e| matches!(e, EventKind::LimitHit { limit, .. } if limit.contains("workspace"))
+    ));
     f.teleop = None;
     f.tick();
     f.requests.push(Request::Arm(policy()));
@@ -1535,7 +1564,9 @@ fn teleoperation_respects_the_workspace_and_the_armed_policy() {
     let ignored = f
         .events
         .iter()
-        .filter(|e| matches!(&e.kind, EventKind::RequestIgnored { request, .. } if request == "teleop"))
+        .filter(
+            |e| matches!(&e.kind, EventKind::RequestIgnored { request, .. } if request == "teleop"),
+        )
         .count();
     assert_eq!(ignored, 1);
 }
