@@ -132,12 +132,12 @@ fn acknowledge_exists_only_in_fault_and_sets_the_flag() {
 #[test]
 fn banner_reads_state_and_reason() {
     let mut snap = snapshot(GateState::Holding);
-    snap.policy = Some(srt_core::safety::PolicyInfo {
+    snap.policy = Some(std::sync::Arc::new(srt_core::safety::PolicyInfo {
         name: "needle_pickup_act".into(),
         id: srt_core::execution::PolicyId(0x5EED),
         representation: ActionRepresentation::HybridRelative,
         cameras: vec![],
-    });
+    }));
     let mut harness = Harness::builder()
         .with_size([900.0, 120.0])
         .with_context_setup(theme::apply)

@@ -253,7 +253,7 @@ fn banner_snapshot(state: GateState) -> GateSnapshot {
         state,
         hold_reason: None,
         fault: None,
-        policy: Some(policy_info()),
+        policy: Some(std::sync::Arc::new(policy_info())),
         deadman_held: state == GateState::Running,
         deadman_sources: vec![],
         awaiting_release: vec![],

@@ -572,6 +572,25 @@ impl<T: Clone> SnapshotSlot<T> {
         self.offer(next)
     }
 
+    /// Applies `prepare` to every buffer no reader holds (the spares, a pending value, and
+    /// the current one if unshared): called before publishing starts, it gives each buffer
+    /// the capacity it will need, so that no later publish grows one. Never waits.
+    pub fn prepare_all(&mut self, mut prepare: impl FnMut(&mut T)) {
+        for spare in &mut self.spares {
+            if let Some(t) = Arc::get_mut(spare) {
+                prepare(t);
+            }
+        }
+        if let Some(t) = self.pending.as_mut().and_then(Arc::get_mut) {
+            prepare(t);
+        }
+        if let Some(mut current) = try_lock(&self.shared.current)
+            && let Some(t) = Arc::get_mut(&mut current)
+        {
+            prepare(t);
+        }
+    }
+
     /// Retries swapping in a pending value, if there is one; whether nothing is pending now.
     /// Never waits.
     pub fn flush(&mut self) -> bool {
@@ -1002,6 +1021,25 @@ mod tests {
         }
         assert_eq!(other.version(), 20);
         assert!(!slot.is_pending());
+    }
+
+    #[test]
+    fn prepare_all_reaches_every_buffer_of_the_pool() {
+        let mut slot = SnapshotSlot::new(Vec::<u64>::new());
+        slot.prepare_all(|v| v.reserve(64));
+        let reader = slot.reader();
+        // Publishing rotates the pool in an order of its own; every buffer it hands out
+        // must already have the capacity.
+        for i in 0..50 {
+            let held = (i % 3 == 0).then(|| reader.latest());
+            slot.publish(|v| {
+                assert!(v.capacity() >= 64, "publish {i}: capacity {}", v.capacity());
+                v.clear();
+                v.push(i);
+            });
+            drop(held);
+        }
+        assert_eq!(*reader.latest(), vec![49]);
     }
 
     #[test]

@@ -23,8 +23,8 @@ use srt_core::execution::{
 };
 use srt_core::frames::{ArmId, ArmTarget, BimanualTarget};
 use srt_core::safety::{
-    DeadmanSample, GateCommand, GateSnapshot, GateState, Request, ResumeRamp, SafetyConfig,
-    SafetyEvent, SafetyGate, TickInput,
+    DeadmanSample, DeadmanSource, GateCommand, GateSnapshot, GateState, Request, ResumeRamp,
+    SafetyConfig, SafetyEvent, SafetyGate, TickInput,
 };
 use srt_core::time::{Clock, Timestamp};
 use thiserror::Error;
@@ -146,6 +146,9 @@ pub enum ControlConfigError {
 
 /// Recent lateness samples kept in [`TickStats`].
 const LATENESS_SAMPLES: usize = 1000;
+
+/// Chunks a snapshot holds without growing (the executor keeps at most 256).
+const MAX_SNAPSHOT_CHUNKS: usize = 256;
 
 /// Timing of the loop itself, for the GUI and the benchmarks.
 #[derive(Debug, Clone, PartialEq)]
@@ -403,7 +406,15 @@ impl ControlLoop {
             dropped_events: 0,
         };
         let anchors = AnchorWriter::new(config.history_len);
-        let snapshot = SnapshotSlot::new(snapshot);
+        let mut snapshot = SnapshotSlot::new(snapshot);
+        // Every buffer of the pool gets its capacity now, so that no later tick grows one
+        // (each is a clone of the first, and a clone has no spare capacity).
+        snapshot.prepare_all(|s| {
+            s.chunks.reserve(MAX_SNAPSHOT_CHUNKS);
+            s.gate.deadman_sources.reserve(DeadmanSource::ALL.len());
+            s.gate.awaiting_release.reserve(DeadmanSource::ALL.len());
+            s.stats.recent_lateness_s.reserve(LATENESS_SAMPLES);
+        });
         let handles = ControlHandles {
             messages: tx,
             chunks: Arc::new(Latest::new()),

@@ -244,6 +244,9 @@ fn a_steady_running_tick_allocates_nothing() {
     assert!(running_seen > 0, "the reader saw the loop running");
     assert!(
         allocating_ticks.is_empty(),
-        "steady Running ticks that allocated (tick, allocations): {allocating_ticks:?}"
+        "steady Running ticks that allocated (tick, allocations): {allocating_ticks:?}; \
+         snapshot copies because every buffer was held: {}, swaps deferred: {}",
+        handles.snapshot.fallback_allocations(),
+        handles.snapshot.deferred()
     );
 }

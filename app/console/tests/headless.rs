@@ -5,6 +5,15 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::process::Command;
+use std::sync::{Mutex, MutexGuard, PoisonError};
+
+/// One console at a time: each renders four simulated cameras, and two or three at once on a
+/// 2-core machine starve each other's cameras (every press then holds on stale frames).
+static ONE_CONSOLE: Mutex<()> = Mutex::new(());
+
+fn one_console() -> MutexGuard<'static, ()> {
+    ONE_CONSOLE.lock().unwrap_or_else(PoisonError::into_inner)
+}
 
 /// A temporary directory for one test, removed when the test ends.
 fn temp_dir(prefix: &str) -> tempfile::TempDir {
@@ -13,6 +22,7 @@ fn temp_dir(prefix: &str) -> tempfile::TempDir {
 
 #[test]
 fn the_binary_runs_the_console_headless_and_the_robot_moves() {
+    let _one = one_console();
     let tmp = temp_dir("srt-headless-");
     let dir = tmp.path();
     let out = Command::new(env!("CARGO_BIN_EXE_srt-console"))
@@ -102,6 +112,7 @@ fn a_bad_flag_or_config_is_a_clear_error_not_a_panic() {
 /// actually run (reach Running and stream servo commands) and miss, not fault early.
 #[test]
 fn camera_centric_fails_and_tool_centric_succeeds_on_the_same_scene() {
+    let _one = one_console();
     let tmp = temp_dir("srt-reps-");
     let dir = tmp.path();
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");

@@ -341,7 +341,8 @@ impl ChunkExecutor {
         }
         Ok(Self {
             mode,
-            chunks: VecDeque::new(),
+            // Sized once: pushing a chunk on the control loop never grows it.
+            chunks: VecDeque::with_capacity(MAX_QUEUED_CHUNKS + 1),
             observed_floor: Timestamp::ZERO,
             epoch: None,
             max_age_s: None,

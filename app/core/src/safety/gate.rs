@@ -8,6 +8,8 @@
 //! decision leaves in [`TickOutput`] and [`SafetyGate::approved_commands`]. `SAFETY.md` at
 //! the project root states every rule and names its test.
 
+use std::sync::Arc;
+
 use nalgebra::Vector3;
 
 use crate::backend::{ArmCommand, RobotCommand, RobotState};
@@ -31,6 +33,10 @@ const FUTURE_TOLERANCE_S: f64 = 0.002;
 /// A scheduled tick closer than this fraction of a period to the last command sent streams
 /// nothing (a loop ticking too fast must not stream faster than the control rate).
 const MIN_INTERVAL_FRACTION: f64 = 0.5;
+
+/// Outside a policy's engagement (and Fault), how long after settling a hold is still
+/// checked for drift, seconds.
+const IDLE_HOLD_WATCH_S: f64 = 1.0;
 
 /// One reading of one deadman source.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -127,8 +133,8 @@ pub struct GateSnapshot {
     pub hold_reason: Option<HoldReason>,
     /// The latched fault, in Fault.
     pub fault: Option<FaultReason>,
-    /// The armed policy.
-    pub policy: Option<PolicyInfo>,
+    /// The armed policy (shared: publishing a snapshot every tick copies a pointer).
+    pub policy: Option<Arc<PolicyInfo>>,
     /// Whether the deadman counts as held now.
     pub deadman_held: bool,
     /// Each configured source and whether it is freshly held.
@@ -169,7 +175,7 @@ pub struct SafetyGate {
     state: GateState,
     hold_reason: Option<HoldReason>,
     fault: Option<FaultReason>,
-    policy: Option<PolicyInfo>,
+    policy: Option<Arc<PolicyInfo>>,
     /// Newest sample per source, indexed like [`DeadmanSource::ALL`].
     deadman_last: [Option<(bool, Timestamp)>; DeadmanSource::ALL.len()],
     /// Per source: the held sample whose heartbeat was lost; the source counts as held again
@@ -258,7 +264,7 @@ impl SafetyGate {
 
     /// The armed policy.
     pub fn policy(&self) -> Option<&PolicyInfo> {
-        self.policy.as_ref()
+        self.policy.as_deref()
     }
 
     /// Takes the events logged since the last call, oldest first.
@@ -289,7 +295,12 @@ impl SafetyGate {
         if out.fault != self.fault {
             out.fault.clone_from(&self.fault);
         }
-        if out.policy != self.policy {
+        let same_policy = match (&out.policy, &self.policy) {
+            (Some(a), Some(b)) => Arc::ptr_eq(a, b),
+            (None, None) => true,
+            _ => false,
+        };
+        if !same_policy {
             out.policy.clone_from(&self.policy);
         }
         out.deadman_held = self.deadman_held;
@@ -586,7 +597,7 @@ impl SafetyGate {
                         representation: info.representation,
                     },
                 );
-                self.policy = Some(info.clone());
+                self.policy = Some(Arc::new(info.clone()));
                 self.set_state(now, GateState::Armed);
             }
             Request::Disarm => match self.state {
@@ -870,10 +881,20 @@ impl SafetyGate {
             return GateCommand::None;
         };
         let now = input.now;
-        if now.seconds_since(watch.sent_at) < self.config.hold_settle_s {
+        let since_s = now.seconds_since(watch.sent_at);
+        if since_s < self.config.hold_settle_s {
             return GateCommand::None;
         }
         if !watch.accepted {
+            return GateCommand::None;
+        }
+        // With no policy armed the arms are the operator's again (on the dVRK, its own
+        // master arms may move them): the hold is proven over a window, not forever.
+        if !self.state.policy_engaged()
+            && self.state != GateState::Fault
+            && since_s > self.config.hold_settle_s + IDLE_HOLD_WATCH_S
+        {
+            self.hold = None;
             return GateCommand::None;
         }
         let Some(robot) = input.robot.filter(|_| self.robot_fresh(input)) else {

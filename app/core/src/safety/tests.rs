@@ -1570,3 +1570,31 @@ fn teleoperation_respects_the_workspace_and_the_armed_policy() {
         .count();
     assert_eq!(ignored, 1);
 }
+
+/// Defect 9, with no policy armed: a disarm's hold is proven over a window; afterwards the
+/// arms are the operator's again (the dVRK's own master arms may move them).
+#[test]
+fn after_disarming_a_hold_is_checked_over_a_window_only() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.requests.push(Request::Disarm);
+    assert!(is_hold(&f.tick()));
+    assert_eq!(f.gate.state(), GateState::Idle);
+    // Still moving 0.5 s after the hold: did not hold.
+    f.ticks(30);
+    f.drift_m = 0.0002;
+    let mut ticks = 0;
+    while f.gate.state() == GateState::Idle {
+        f.tick();
+        ticks += 1;
+        assert!(ticks < 20);
+    }
+    assert!(matches!(f.fault(), Some(FaultReason::DidNotHold { .. })));
+    // Again, but the arm moves only 2 s after the hold: the operator's motion, not a fault.
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.requests.push(Request::Disarm);
+    f.tick();
+    f.ticks(200);
+    f.drift_m = 0.0002;
+    f.ticks(50);
+    assert_eq!(f.gate.state(), GateState::Idle);
+}
