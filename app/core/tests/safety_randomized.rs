@@ -123,6 +123,9 @@ const TICK_S: f64 = 0.01;
 const FUTURE_TOL_S: f64 = 0.002;
 /// Numerical slack, always in the gate's favour.
 const EPS: f64 = 1e-9;
+/// Outside a policy's engagement (and Fault) a hold is checked for drift only this long after
+/// it settled, seconds (then the arms are the operator's again).
+const IDLE_HOLD_WATCH_S: f64 = 1.0;
 /// Origin of simulated time (keeps every derived timestamp positive).
 const T0_NS: u64 = 10_000_000_000;
 /// The policy the operator arms.
@@ -508,7 +511,13 @@ impl Stats {
     fn merge(&mut self, o: Stats) {
         self.schedules += o.schedules;
         for (k, v) in o.counts {
-            *self.counts.entry(k).or_default() += v;
+            let c = self.counts.entry(k).or_default();
+            // `max_…` counters are maxima, the rest sums.
+            *c = if k.starts_with("max_") {
+                (*c).max(v)
+            } else {
+                *c + v
+            };
         }
         for (a, b) in self.violations.iter_mut().zip(o.violations) {
             *a += b;
@@ -2241,7 +2250,8 @@ struct Oracle {
     last_motion_at: Option<Timestamp>,
     latched: bool,
     ack_seen: bool,
-    /// A run of holds, every one refused by the robot, began with the hold sent then.
+    /// A hold sent then was refused, and since then no hold was accepted and nothing ended the
+    /// gate's watch of it (a motion command, an approved arm command, a fault).
     refused_since: Option<Timestamp>,
     /// The last hold sent was refused and nothing has ended the gate's watch of it since.
     hold_unaccepted: bool,
@@ -2349,6 +2359,8 @@ impl Oracle {
                     if self.latched {
                         self.ack_seen = true;
                     }
+                    // A stop acknowledged in the same tick leaves the gate Idle.
+                    estop = false;
                     state_requests = true;
                 }
                 Request::Arm(_) => {
@@ -2441,7 +2453,7 @@ impl Oracle {
             }
             GateCommand::Teleop(targets) => {
                 self.bump("chk_teleop_steps", self.episode_last_at.is_some());
-                self.check_teleop(o, targets, estop, teleop_fresh, v);
+                self.check_teleop(o, targets, teleop_fresh, v);
                 self.check_motion(o, targets, "teleop", v);
             }
             GateCommand::Hold(_) | GateCommand::None => {}
@@ -2504,8 +2516,12 @@ impl Oracle {
         // Fold in how the robot took last tick's hold.
         if self.prev_command == CommandKind::Hold {
             if o.hold_refused {
-                self.refused_since.get_or_insert(self.prev_now);
-                self.hold_unaccepted = true;
+                // (A hold sent in the tick that approved an arm command is not watched: the
+                // arm is meant to move.)
+                if !self.prev_approved {
+                    self.refused_since.get_or_insert(self.prev_now);
+                    self.hold_unaccepted = true;
+                }
                 self.drift_watch = None;
             } else {
                 self.refused_since = None;
@@ -2518,9 +2534,9 @@ impl Oracle {
                     settled_m: None,
                 });
             }
-        } else {
-            self.refused_since = None;
         }
+        // (A tick with no command does not end the gate's watch of a refused hold: a gate that
+        // stops resending it must still fault once the settle time has passed.)
         if self.prev_state == GateState::Fault {
             self.refused_since = None;
         }
@@ -2581,9 +2597,20 @@ impl Oracle {
         let Some(robot) = o.robot else {
             return;
         };
-        if now.seconds_since(watch.sent_at) < lim.hold_settle_s
-            || !fresh_exact(now.seconds_since(robot.received_at), lim.max_state_age_s)
+        let since_s = now.seconds_since(watch.sent_at);
+        if since_s < lim.hold_settle_s {
+            return;
+        }
+        // With no policy engaged (and no fault) the arms are the operator's again once the
+        // hold has been proven over a window.
+        if !out.state.policy_engaged()
+            && out.state != GateState::Fault
+            && since_s > lim.hold_settle_s + IDLE_HOLD_WATCH_S - EPS
         {
+            self.drift_watch = None;
+            return;
+        }
+        if !fresh_exact(now.seconds_since(robot.received_at), lim.max_state_age_s) {
             return;
         }
         let measured = robot
@@ -3025,20 +3052,21 @@ impl Oracle {
         &mut self,
         o: &Observed<'_>,
         targets: &Bimanual<Option<ArmTarget>>,
-        estop: bool,
         fresh: bool,
         v: &mut Vec<(Rule, String)>,
     ) {
         let [lo, hi] = self.lim.jaw_range_rad;
-        // The states the gate may be in once it has handled the tick's requests (an
-        // acknowledgement returns it to Idle, from where it may teleoperate at once).
+        // The states the gate may be in once it has handled the tick's requests (a stop
+        // latches a fault; an acknowledgement returns it to Idle, from where it may
+        // teleoperate at once).
         let (_, after) = self.request_states(o.requests);
-        if !(after.has(GateState::Idle) || after.has(GateState::Teleop)) || estop {
+        if !(after.has(GateState::Idle) || after.has(GateState::Teleop)) {
             v.push((
                 Rule::TeleopState,
                 format!(
-                    "teleoperation from {} (stop requested {estop})",
-                    self.prev_state
+                    "teleoperation from {} (requests {:?})",
+                    self.prev_state,
+                    o.requests.iter().map(Request::name).collect::<Vec<_>>()
                 ),
             ));
         }
@@ -3138,7 +3166,10 @@ fn check_hold_pose(h: &BimanualTarget, robot: Option<&RobotState>, v: &mut Vec<(
 // ---------------------------------------------------------------------------------------------
 
 /// Each stall either drops the samples taken during it or delivers them late, in a burst.
-fn split_stalls(rng: &mut Rng, stalls: Vec<(f64, f64)>) -> (Vec<(f64, f64)>, Vec<(f64, f64)>) {
+/// Time intervals `[from, to)`, simulated seconds.
+type Intervals = Vec<(f64, f64)>;
+
+fn split_stalls(rng: &mut Rng, stalls: Intervals) -> (Intervals, Intervals) {
     stalls.into_iter().partition(|_| rng.chance(0.6))
 }
 
@@ -3477,7 +3508,7 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
         0.0
     };
     let p_mal = if gen_rng.chance(0.6) {
-        gen_rng.range(0.005, 0.03)
+        gen_rng.range(0.008, 0.04)
     } else {
         0.0
     };
@@ -3964,11 +3995,11 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
             {
                 let frames_span_s = observed_at.seconds_since(oldest_frame);
                 let malformation = if react.chance(p_mal) {
-                    match react.below(5) {
+                    match react.below(6) {
                         0 => Malformation::DecodeError,
-                        1 => Malformation::NonFinite,
-                        2 => Malformation::Jump,
-                        3 => Malformation::SkewedAnchor,
+                        1 | 2 => Malformation::NonFinite,
+                        3 => Malformation::Jump,
+                        4 => Malformation::SkewedAnchor,
                         _ => Malformation::OutOfWorkspace,
                     }
                 } else {
@@ -4346,7 +4377,7 @@ fn randomized_schedules_never_violate_a_safety_rule() {
         stats.count("scheduled_ticks")
     );
     assert!(
-        (stats.count("cmd_servo") + stats.count("cmd_teleop")) * 4
+        (stats.count("cmd_servo") + stats.count("cmd_teleop")) * 5
             >= stats.count("scheduled_ticks"),
         "motion commands are only {} of {} scheduled ticks",
         stats.count("cmd_servo") + stats.count("cmd_teleop"),
@@ -4445,7 +4476,9 @@ fn oracle_catches_broken_gates() {
     ];
     let mut missed = Vec::new();
     for kind in mutants {
+        let mutant_started = Instant::now();
         let stats = run_many(kind, MUTANT_SEED, 0..MUTANT_SCHEDULES);
+        let mutant_s = mutant_started.elapsed().as_secs_f64();
         let expected = kind.expected_rule().expect("a mutant");
         let caught = stats.violating_schedules[expected.index()];
         let v: Vec<String> = RULES
@@ -4455,7 +4488,7 @@ fn oracle_catches_broken_gates() {
             .collect();
         println!(
             "mutant {:<30} {}caught by {expected:?} in {caught} of {} schedules \
-             ({} violations in {} schedules; schedules by rule: {})",
+             ({} violations in {} schedules; schedules by rule: {}) [{mutant_s:.1} s]",
             format!("{kind:?}"),
             kind.defect()
                 .map_or(String::new(), |d| format!("(review defect {d}) ")),

@@ -192,6 +192,8 @@ pub struct SafetyGate {
     last_sent: Option<Bimanual<Option<ArmTarget>>>,
     /// When `last_sent` was sent.
     last_sent_at: Option<Timestamp>,
+    /// When the last motion command of any episode was sent.
+    last_motion_at: Option<Timestamp>,
     /// A chunk was ignored in this Running episode and that was logged.
     chunk_ignored_logged: bool,
     /// Teleop goals were ignored in this state and that was logged.
@@ -241,6 +243,7 @@ impl SafetyGate {
             running_since: None,
             last_sent: None,
             last_sent_at: None,
+            last_motion_at: None,
             chunk_ignored_logged: false,
             teleop_ignored_logged: false,
             teleop_limit_logged: Bimanual::default(),
@@ -708,7 +711,7 @@ impl SafetyGate {
                     && let Some(goal) = self.fresh_teleop(input)
                 {
                     if let Some(problem) = self.robot_failure(input) {
-                        self.note_teleop_ignored(now, problem.to_string());
+                        self.note_teleop_ignored(now, || problem.to_string());
                     } else {
                         self.log(now, EventKind::TeleopStarted);
                         self.set_state(now, GateState::Teleop);
@@ -752,15 +755,15 @@ impl SafetyGate {
         }
 
         if input.teleop.is_some() && !matches!(self.state, GateState::Idle | GateState::Teleop) {
-            self.note_teleop_ignored(
-                now,
-                format!("teleoperation only from Idle; the state is {}", self.state),
-            );
+            let state = self.state;
+            self.note_teleop_ignored(now, || {
+                format!("teleoperation only from Idle; the state is {state}")
+            });
         }
 
         // At most one motion command per control period, whatever woke the loop.
         if matches!(command, GateCommand::Servo(_) | GateCommand::Teleop(_)) {
-            let too_soon = before.1.is_some_and(|t| {
+            let too_soon = self.last_motion_at.is_some_and(|t| {
                 now.seconds_since(t) < MIN_INTERVAL_FRACTION * self.config.control_period_s
             });
             if !input.scheduled || too_soon {
@@ -771,7 +774,10 @@ impl SafetyGate {
 
         match command {
             GateCommand::Hold(_) => self.watch_new_hold(now),
-            GateCommand::Servo(_) | GateCommand::Teleop(_) => self.hold = None,
+            GateCommand::Servo(_) | GateCommand::Teleop(_) => {
+                self.hold = None;
+                self.last_motion_at = Some(now);
+            }
             GateCommand::None => {
                 if resend_hold && !matches!(self.state, GateState::Running | GateState::Teleop) {
                     command = self.hold_command(input);
@@ -923,7 +929,7 @@ impl SafetyGate {
                     return self.hold_command(input);
                 }
                 self.hold = None;
-                return self.enter_fault(
+                let command = self.enter_fault(
                     input,
                     FaultReason::DidNotHold {
                         arm,
@@ -934,9 +940,20 @@ impl SafetyGate {
                         ),
                     },
                 );
+                // Watched like any other hold: retried while the backend refuses it.
+                self.watch_new_hold(now);
+                return command;
             }
         }
         GateCommand::None
+    }
+
+    /// The interval an episode's first command is allowed for: one period, or less when the
+    /// last motion command (of an earlier episode) went out less than a period ago.
+    fn first_interval_s(&self, now: Timestamp) -> f64 {
+        let period = self.config.control_period_s;
+        self.last_motion_at
+            .map_or(period, |t| now.seconds_since(t).min(period))
     }
 
     // --- teleoperation --------------------------------------------------------------------
@@ -952,14 +969,16 @@ impl SafetyGate {
         .then_some(*goal)
     }
 
-    fn note_teleop_ignored(&mut self, now: Timestamp, reason: String) {
+    /// Logs once per state that teleop goals are ignored; `reason` is only formatted then
+    /// (no allocation on the ticks after).
+    fn note_teleop_ignored(&mut self, now: Timestamp, reason: impl FnOnce() -> String) {
         if !self.teleop_ignored_logged {
             self.teleop_ignored_logged = true;
             self.log(
                 now,
                 EventKind::RequestIgnored {
                     request: "teleop".to_owned(),
-                    reason,
+                    reason: reason(),
                 },
             );
         }
@@ -974,14 +993,14 @@ impl SafetyGate {
         };
         let interval_s = self
             .last_sent_at
-            .map_or(self.config.control_period_s, |t| now.seconds_since(t));
+            .map_or_else(|| self.first_interval_s(now), |t| now.seconds_since(t));
         let mut targets: Bimanual<Option<ArmTarget>> = Bimanual::default();
         for arm in ArmId::ALL {
             let Some(wanted) = goal.get(arm) else {
                 continue;
             };
             if !wanted.is_finite() {
-                self.note_teleop_ignored(now, format!("{arm}'s goal is not finite"));
+                self.note_teleop_ignored(now, || format!("{arm}'s goal is not finite"));
                 continue;
             }
             let state = robot.arms.get(arm);
@@ -1221,7 +1240,7 @@ impl SafetyGate {
             ),
             _ => (
                 Self::measured_target(Some(robot)),
-                self.config.control_period_s,
+                self.first_interval_s(now),
             ),
         };
         let mut soft: Option<HoldReason> = None;

@@ -1598,3 +1598,36 @@ fn after_disarming_a_hold_is_checked_over_a_window_only() {
     f.ticks(50);
     assert_eq!(f.gate.state(), GateState::Idle);
 }
+
+/// Defect 1 across an episode boundary (found by the randomized oracle): a disarm on an early
+/// tick right after a servo, then teleoperation, must still wait out the period and start
+/// within the speed limit for the real time since the last motion command.
+#[test]
+fn the_period_and_the_speed_limit_span_episodes() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.fresh_candidate(0.0001);
+    assert!(matches!(f.tick().command, GateCommand::Servo(_)));
+    f.candidate = None;
+    f.requests.push(Request::Disarm);
+    f.early = true;
+    f.tick_after(0.001);
+    assert_eq!(f.gate.state(), GateState::Idle);
+    let mut goal = teleop_goal(&f, ArmId::Psm1, 0.02);
+    goal.sampled_at = f.now().add_secs_f64(0.002);
+    f.teleop = Some(goal);
+    // 3 ms after the last servo: too soon for any motion command.
+    assert_eq!(f.tick_after(0.002).command, GateCommand::None);
+    let before = f.robot.arms.psm1.measured_camera_from_tool;
+    let mut goal = teleop_goal(&f, ArmId::Psm1, 0.02);
+    goal.sampled_at = f.now().add_secs_f64(0.003);
+    f.teleop = Some(goal);
+    // 6 ms after it: allowed 0.6 mm, not a full period's 1 mm.
+    let GateCommand::Teleop(t) = f.tick_after(0.003).command else {
+        panic!("teleoperation streams")
+    };
+    let moved = crate::frames::translation_distance_m(
+        &t.psm1.expect("PSM1 moves").camera_from_tool,
+        &before,
+    );
+    assert!(moved <= 0.0006 + 1e-9, "{moved}");
+}
