@@ -306,6 +306,15 @@ pub struct ControlLoop {
     robot: Option<RobotState>,
     backend_error: Option<String>,
     ramp: Option<ResumeRamp>,
+    /// Motion (re)started: the blend begins at the first candidate, from the pose measured
+    /// then.
+    ramp_pending: bool,
+    /// The last scheduled Running tick had no candidate (a gap in the chunks).
+    gap: bool,
+    /// A chunk of another policy was dropped in this episode and that was logged.
+    other_policy_logged: bool,
+    /// The backend refused last tick's motion command.
+    motion_refused: bool,
     /// The last policy target sent in this Running episode, and when.
     last_servo: Option<(BimanualTarget, Timestamp)>,
     running_time_s: f64,
@@ -436,6 +445,10 @@ impl ControlLoop {
             robot: None,
             backend_error: None,
             ramp: None,
+            ramp_pending: false,
+            gap: false,
+            other_policy_logged: false,
+            motion_refused: false,
             last_servo: None,
             running_time_s: 0.0,
             last_tick_at: None,
@@ -575,6 +588,12 @@ impl ControlLoop {
                     && self.config.safety.deadman_sources.contains(source)
             }
             ControlMessage::Gate(Request::EmergencyStop) => true,
+            // The clutch released: teleoperation stops at once, not when its goal goes stale.
+            ControlMessage::Teleop(goal) => {
+                goal.psm1.is_none()
+                    && goal.psm2.is_none()
+                    && self.gate.state() == GateState::Teleop
+            }
             _ => false,
         }
     }
@@ -638,11 +657,15 @@ impl ControlLoop {
             let armed = self.gate.policy().map(|p| p.id);
             if self.gate.state() == GateState::Running {
                 if Some(chunk.policy) != armed {
-                    let text = format!(
-                        "chunk {} was made by policy {}, not the armed one",
-                        chunk.sequence, chunk.policy
-                    );
-                    self.note(now, "execute chunk", text);
+                    // Logged once per episode: formatting every chunk would allocate.
+                    if !self.other_policy_logged {
+                        self.other_policy_logged = true;
+                        let text = format!(
+                            "chunk {} was made by policy {}, not the armed one",
+                            chunk.sequence, chunk.policy
+                        );
+                        self.note(now, "execute chunk", text);
+                    }
                 } else if let Err(e) = self.executor.push(chunk)
                     && !matches!(e, ExecutionError::ObservedBeforeReset { .. })
                 {
@@ -651,28 +674,39 @@ impl ControlLoop {
             }
         }
 
-        // 4. The candidate, blended in after a (re)start.
-        let mut candidate = if self.gate.state() == GateState::Running {
+        // 4. The candidate, and the blend into it after a (re)start. The gate gets both:
+        // the policy's own target is checked for finiteness, deviation and workspace, the
+        // blended one (what is sent) for everything, speed included.
+        let candidate = if self.gate.state() == GateState::Running {
             self.executor.target_at(now)
         } else {
             None
         };
-        // A target that comes back after a gap (inference was slow and every contributor
-        // expired) blends in from the last command sent, as after a press: the policy's plan
-        // moved on while the arm held still, and jumping to it would trip the step limit.
-        if candidate.is_some()
-            && self.ramp.is_none()
-            && let Some((last, at)) = self.last_servo
-            && now.seconds_since(at) > 1.5 * self.config.period_s
-        {
-            self.ramp = Some(ResumeRamp::new(last, self.config.resume_ramp_s));
+        if candidate.is_some() && self.ramp.is_none() {
+            if self.ramp_pending {
+                // From the pose measured now: the arm may have settled since the press.
+                self.ramp_pending = false;
+                self.ramp = self
+                    .robot
+                    .as_ref()
+                    .map(|r| ResumeRamp::new(measured_target(r), self.config.resume_ramp_s));
+            } else if self.gap && let Some((last, _)) = self.last_servo {
+                // A target back after a gap (inference was slow and every contributor
+                // expired) blends in from the last command sent: the policy's plan moved on
+                // while the arm held still, and jumping to it would trip the step limit.
+                self.ramp = Some(ResumeRamp::new(last, self.config.resume_ramp_s));
+            }
         }
-        if let (Some(c), Some(ramp)) = (candidate.as_mut(), self.ramp.as_mut()) {
+        let mut shaped = None;
+        if let (Some(c), Some(ramp)) = (candidate.as_ref(), self.ramp.as_mut()) {
             let (blended, done) = ramp.apply(now, &c.target, &self.config.safety);
-            c.target = blended;
+            shaped = Some(blended);
             if done {
                 self.ramp = None;
             }
+        }
+        if scheduled && self.gate.state() == GateState::Running {
+            self.gap = candidate.is_none();
         }
 
         // 5. The gate.
@@ -689,19 +723,22 @@ impl ControlLoop {
             teleop: self.teleop.as_ref(),
             scheduled,
             hold_refused: self.hold_refused,
+            motion_refused: self.motion_refused,
+            shaped: shaped.as_ref(),
         });
         self.requests = requests;
         if output.reset_execution {
             self.executor.reset_since(now);
-            self.ramp = self
-                .robot
-                .as_ref()
-                .map(|r| ResumeRamp::new(measured_target(r), self.config.resume_ramp_s));
+            self.ramp = None;
+            self.ramp_pending = true;
+            self.gap = false;
+            self.other_policy_logged = false;
             self.query_restart = true;
         }
         if output.state != GateState::Running {
             // A resume blends from the measured pose, not from before the stop.
             self.last_servo = None;
+            self.gap = false;
         }
         if !matches!(
             output.state,
@@ -724,20 +761,22 @@ impl ControlLoop {
         }
         let mut teleop_active = false;
         self.hold_refused = false;
+        self.motion_refused = false;
         let (sent, executing) = match output.command {
             GateCommand::Servo(target) => {
-                self.send_all(now, |arm| ArmCommand::ServoCp {
+                self.motion_refused = !self.send_all(now, |arm| ArmCommand::ServoCp {
                     camera_from_tool: target.get(arm).camera_from_tool,
                     jaw_rad: target.get(arm).jaw_rad,
                 });
                 self.servo_commands += 1;
                 self.last_servo = Some((target, now));
-                (SentCommand::Servo(target), candidate)
+                let executing = candidate.map(|c| ExecutedTarget { target, ..c });
+                (SentCommand::Servo(target), executing)
             }
             GateCommand::Teleop(targets) => {
                 for arm in ArmId::ALL {
                     if let Some(t) = targets.get(arm) {
-                        self.send_one(
+                        let accepted = self.send_one(
                             now,
                             RobotCommand {
                                 arm,
@@ -747,6 +786,7 @@ impl ControlLoop {
                                 },
                             },
                         );
+                        self.motion_refused |= !accepted;
                     }
                 }
                 (SentCommand::Teleop, None)
@@ -904,8 +944,14 @@ fn raise_to_realtime() -> Result<(), String> {
 /// ticks it waits on its message channel, so a deadman release (or a stop) is acted on at
 /// once — with a hold, never with motion — instead of at the next tick. When stopped, it
 /// tells the arms to hold and logs it.
-pub fn spawn(mut control: ControlLoop, clock: Arc<dyn Clock>) -> std::io::Result<ControlThread> {
+pub fn spawn(control: ControlLoop, clock: Arc<dyn Clock>) -> std::io::Result<ControlThread> {
     StoppableThread::spawn("srt-control", move |thread_stop| {
+        // Holds the arms however the loop ends, a panic included (dropped while unwinding).
+        let mut guard = HoldOnExit {
+            control,
+            clock: Arc::clone(&clock),
+        };
+        let control = &mut guard.control;
         if control.config.realtime {
             control.stats.realtime = raise_to_realtime();
         }
@@ -942,8 +988,20 @@ pub fn spawn(mut control: ControlLoop, clock: Arc<dyn Clock>) -> std::io::Result
                 next = now.add_secs_f64(period_s);
             }
         }
-        control.shutdown(clock.now());
     })
+}
+
+/// Owns the loop on its thread; dropping it (the loop stopped, or panicked) holds the arms
+/// and logs the stop.
+struct HoldOnExit {
+    control: ControlLoop,
+    clock: Arc<dyn Clock>,
+}
+
+impl Drop for HoldOnExit {
+    fn drop(&mut self) {
+        self.control.shutdown(self.clock.now());
+    }
 }
 
 #[cfg(test)]
@@ -970,6 +1028,8 @@ mod tests {
         clock: Option<Arc<dyn Clock>>,
         /// When each servo command arrived, on `clock` (or `now`), with its arm.
         servo_at: Arc<Mutex<Vec<(ArmId, Timestamp)>>>,
+        /// Refuse PSM2's servo commands (a backend that drops them).
+        refuse_servo: Arc<std::sync::atomic::AtomicBool>,
     }
 
     impl Fake {
@@ -1003,6 +1063,16 @@ mod tests {
             }))
         }
         fn send(&mut self, command: RobotCommand) -> Result<(), BackendError> {
+            if matches!(command.command, ArmCommand::ServoCp { .. })
+                && command.arm == ArmId::Psm2
+                && self.refuse_servo.load(Ordering::Relaxed)
+            {
+                return Err(BackendError::Refused {
+                    arm: command.arm,
+                    command: "servo_cp",
+                    reason: "test backend refuses".to_owned(),
+                });
+            }
             if let ArmCommand::ServoCp {
                 camera_from_tool, ..
             } = command.command
@@ -1287,6 +1357,112 @@ mod tests {
             moved > 0.004,
             "it caught up with the chunk: moved {moved} m"
         );
+    }
+
+    /// Defect 10 in the loop: stopping (a task switch, closing the window) holds both arms
+    /// and logs it, on the thread and when called directly.
+    #[test]
+    fn stopping_the_loop_holds_both_arms_and_logs_it() {
+        let mut rig = Rig::new();
+        rig.run();
+        let sent = lock(&rig.fake.sent).len();
+        rig.control.shutdown(rig.t);
+        let after: Vec<RobotCommand> = lock(&rig.fake.sent)[sent..].to_vec();
+        assert_eq!(
+            after,
+            vec![
+                RobotCommand {
+                    arm: ArmId::Psm1,
+                    command: ArmCommand::Hold
+                },
+                RobotCommand {
+                    arm: ArmId::Psm2,
+                    command: ArmCommand::Hold
+                },
+            ]
+        );
+        let events: Vec<_> = rig._events.try_iter().map(|e| e.kind).collect();
+        assert!(
+            events
+                .iter()
+                .any(|e| matches!(e, srt_core::safety::EventKind::Stopped)),
+            "{events:?}"
+        );
+        // A tick after the stop sends nothing.
+        rig.chunk(0.0003);
+        rig.tick(Some(true));
+        assert_eq!(lock(&rig.fake.sent).len(), sent + 2);
+
+        // The thread: stopping it (or dropping it) holds.
+        let fake = Fake::default();
+        let (tx, _rx) = mpsc::sync_channel(1000);
+        let config = ControlConfig {
+            realtime: false,
+            ..ControlConfig::default()
+        };
+        let (control, handles) = ControlLoop::new(Box::new(fake.clone()), config, tx).unwrap();
+        let clock: Arc<dyn Clock> = Arc::new(srt_core::time::MonotonicClock::new());
+        let mut thread = spawn(control, clock).unwrap();
+        let start = std::time::Instant::now();
+        while handles.snapshot().stats.ticks < 3 {
+            assert!(start.elapsed().as_secs() < 10, "the loop does not tick");
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        thread.stop();
+        let last: Vec<ArmCommand> = lock(&fake.sent).iter().rev().take(2).map(|c| c.command).collect();
+        assert_eq!(last, vec![ArmCommand::Hold, ArmCommand::Hold]);
+    }
+
+    /// Review finding: the blend must never turn a far policy target into motion. A chunk
+    /// 30 mm from the tool after a press faults at once, as it would without the blend.
+    #[test]
+    fn a_far_chunk_after_a_press_faults_instead_of_being_blended_in() {
+        let mut rig = Rig::new();
+        rig.arm();
+        assert_eq!(rig.tick(Some(true)), GateState::Running);
+        let before = rig.fake.measured();
+        let measured = before;
+        let far: Vec<BimanualTarget> = (0..50)
+            .map(|_| measured.map(|_, p| ArmTarget::new(Pose::translation(0.03, 0.0, 0.0) * p, 0.3)))
+            .collect();
+        rig.handles.chunks.put(TimedChunk {
+            targets: far.into(),
+            observed_at: rig.t,
+            anchor_measured_at: Bimanual::new(rig.t, rig.t),
+            frames_span_s: 0.0,
+            policy: TEST_POLICY,
+            inferred_at: rig.t,
+            step_s: 0.01,
+            sequence: 5,
+        });
+        for _ in 0..5 {
+            rig.tick(Some(true));
+        }
+        assert_eq!(rig.handles.snapshot().gate.state, GateState::Fault);
+        assert!(matches!(
+            rig.handles.snapshot().gate.fault,
+            Some(srt_core::safety::FaultReason::TargetFarFromMeasured { .. })
+        ));
+        let moved = srt_core::frames::translation_distance_m(&rig.fake.measured().psm1, &before.psm1);
+        assert!(moved < 1e-9, "moved {moved} m toward a far target");
+    }
+
+    /// Review finding: a servo the backend refuses is reported to the gate, which holds (its
+    /// step reference is no longer where the arm was told to go).
+    #[test]
+    fn a_refused_servo_command_holds() {
+        let mut rig = Rig::new();
+        rig.run();
+        rig.fake.refuse_servo.store(true, Ordering::Relaxed);
+        rig.chunk(0.0003);
+        rig.tick(Some(true));
+        rig.chunk(0.0003);
+        assert_eq!(rig.tick(Some(true)), GateState::Holding);
+        assert_eq!(
+            rig.handles.snapshot().gate.hold_reason,
+            Some(srt_core::safety::HoldReason::CommandRefused)
+        );
+        assert_eq!(rig.last(), Some(ArmCommand::Hold));
     }
 
     #[test]

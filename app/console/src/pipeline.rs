@@ -77,8 +77,8 @@ pub struct Pipeline {
     pub inference: InferenceThread,
     /// The simulator's snapshots.
     pub snapshots: Option<SnapshotHandle>,
-    // Dropped in this order: inference first (it reads the others), then the control loop
-    // (which drops the backend and so stops the simulator), then the cameras.
+    // `Drop` calls `stop`: the control loop first (it holds the arms, then drops the backend
+    // and so stops the simulator), then inference, then the cameras.
     control_thread: ControlThread,
     camera_thread: CameraThread,
 }
@@ -219,10 +219,11 @@ impl Pipeline {
         })
     }
 
-    /// Stops every thread. The control loop's last act is a hold of both arms, logged.
+    /// Stops every thread: the control loop first (its last act is a hold of both arms,
+    /// logged), so that waiting out an inference query never keeps the robot moving.
     pub fn stop(&mut self) {
-        self.inference.stop();
         self.control_thread.stop();
+        self.inference.stop();
         self.camera_thread.stop();
     }
 }

@@ -38,6 +38,11 @@ impl Default for TeleopSpeeds {
     }
 }
 
+/// How far a teleoperation goal may lead the measured tool, metres.
+pub const MAX_LEAD_M: f64 = 0.005;
+/// How far the jaw goal may lead the measured jaw, radians.
+pub const MAX_JAW_LEAD_RAD: f64 = 0.2;
+
 /// One frame of operator input.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct TeleopInput {
@@ -72,12 +77,10 @@ impl Teleop {
         now: Timestamp,
     ) -> Option<TeleopGoal> {
         let Some(state) = robot.map(|r| r.arms.get(arm)) else {
-            self.release();
-            return None;
+            return self.stop(now);
         };
         if !input.clutch {
-            self.release();
-            return None;
+            return self.stop(now);
         }
         if self.goal.is_some_and(|(engaged, _)| engaged != arm) {
             // The selection changed with the clutch held: the old arm's goal means nothing
@@ -114,6 +117,17 @@ impl Teleop {
         goal.camera_from_tool.translation.vector +=
             velocity * speeds.translation_m_per_s * dt_s + displacement;
         goal.jaw_rad += clamp(input.jaw) * speeds.jaw_rad_per_s * dt_s;
+        // The goal never runs far ahead of the tool (a fast drag): when input stops, the
+        // tool stops within a few steps of where it is.
+        let measured = state.measured_camera_from_tool.translation.vector;
+        let lead = goal.camera_from_tool.translation.vector - measured;
+        if lead.norm() > MAX_LEAD_M {
+            goal.camera_from_tool.translation.vector = measured + lead * (MAX_LEAD_M / lead.norm());
+        }
+        goal.jaw_rad = goal.jaw_rad.clamp(
+            state.measured_jaw_rad - MAX_JAW_LEAD_RAD,
+            state.measured_jaw_rad + MAX_JAW_LEAD_RAD,
+        );
         let mut out = TeleopGoal {
             psm1: None,
             psm2: None,
@@ -124,6 +138,18 @@ impl Teleop {
             ArmId::Psm2 => out.psm2 = Some(*goal),
         }
         Some(out)
+    }
+
+    /// Releases the clutch: if it was engaged, the goal to send once, with no arm, which the
+    /// gate takes as "stop now" (a hold) instead of stepping on toward the last goal.
+    fn stop(&mut self, now: Timestamp) -> Option<TeleopGoal> {
+        let was_engaged = self.engaged();
+        self.release();
+        was_engaged.then_some(TeleopGoal {
+            psm1: None,
+            psm2: None,
+            sampled_at: now,
+        })
     }
 
     /// Drops the goal (the clutch was released).
@@ -213,17 +239,28 @@ mod tests {
         t.update(ArmId::Psm1, &held, &speeds, Some(&r), t0);
         t.update(ArmId::Psm1, &held, &speeds, Some(&r), t0.add_secs_f64(0.1));
         let released = TeleopInput::default();
+        // Releasing sends one goal with no arm ("stop now"), then nothing.
+        let stop = t
+            .update(
+                ArmId::Psm1,
+                &released,
+                &speeds,
+                Some(&r),
+                t0.add_secs_f64(0.2),
+            )
+            .unwrap();
+        assert!(stop.psm1.is_none() && stop.psm2.is_none());
+        assert!(!t.engaged());
         assert!(
             t.update(
                 ArmId::Psm1,
                 &released,
                 &speeds,
                 Some(&r),
-                t0.add_secs_f64(0.2)
+                t0.add_secs_f64(0.21)
             )
             .is_none()
         );
-        assert!(!t.engaged());
         let again = t
             .update(ArmId::Psm1, &held, &speeds, Some(&r), t0.add_secs_f64(5.0))
             .unwrap()
@@ -264,7 +301,41 @@ mod tests {
         let p = g.camera_from_tool.translation.vector;
         assert!((p.y - 0.002).abs() < 1e-9, "{p}");
         assert!((p.x - 0.01).abs() < 1e-12, "{p}");
+        let stop = t.update(ArmId::Psm1, &input, &speeds, None, t0).unwrap();
+        assert!(stop.psm1.is_none() && stop.psm2.is_none(), "no robot: stop");
         assert!(t.update(ArmId::Psm1, &input, &speeds, None, t0).is_none());
+    }
+
+    #[test]
+    fn the_goal_never_leads_the_tool_by_more_than_a_few_millimetres() {
+        let mut t = Teleop::default();
+        let speeds = TeleopSpeeds::default();
+        let t0 = Timestamp::from_secs_f64(1.0);
+        let r = robot(t0);
+        // A fast drag: 10 cm in one frame.
+        let drag = TeleopInput {
+            clutch: true,
+            displacement_m: [0.1, 0.0, 0.0],
+            jaw: 1.0,
+            ..TeleopInput::default()
+        };
+        t.update(ArmId::Psm1, &drag, &speeds, Some(&r), t0);
+        let mut g = None;
+        for i in 1..6 {
+            g = t
+                .update(
+                    ArmId::Psm1,
+                    &drag,
+                    &speeds,
+                    Some(&r),
+                    t0.add_secs_f64(f64::from(i)),
+                )
+                .and_then(|goal| goal.psm1);
+        }
+        let g = g.unwrap();
+        let lead = translation_distance_m(&g.camera_from_tool, &Pose::translation(0.01, 0.0, 0.1));
+        assert!((lead - MAX_LEAD_M).abs() < 1e-12, "{lead}");
+        assert!((g.jaw_rad - (0.3 + MAX_JAW_LEAD_RAD)).abs() < 1e-12);
     }
 
     #[test]

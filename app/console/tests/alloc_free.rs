@@ -203,29 +203,45 @@ fn a_steady_running_tick_allocates_nothing() {
         assert_eq!(state, GateState::Running, "warm-up tick {i}: {gate:?}");
         while events_rx.try_recv().is_ok() {}
     }
-    // Measured: 300 steady Running ticks, a new chunk every other tick.
+    // Measured: 300 Running ticks, a new chunk every other tick, a release and a new press
+    // in the middle (so the resume blend's ticks are measured too). Ticks that log an event
+    // (a state change, a press) may allocate its text; every other one may not.
     let mut allocating_ticks = Vec::new();
+    let mut checked = 0;
     let servos_before = handles.snapshot().servo_commands;
-    for i in 0..300 {
+    for i in 0..320 {
+        let released = (150..160).contains(&i);
         if i % 2 == 0 {
             let from = handles.snapshot().robot.as_ref().unwrap().measured_poses();
             handles.chunks.put(chunk_at(t + 0.01, &from, sequence));
             sequence += 1;
         }
-        let (state, allocated) = tick(&mut control, true, &mut t);
-        if state != GateState::Running {
+        let (state, allocated) = tick(&mut control, !released, &mut t);
+        let expected = if released {
+            GateState::Holding
+        } else {
+            GateState::Running
+        };
+        if state != expected {
             panic!("measured tick {i}: {:?}", handles.snapshot().gate);
         }
-        if allocated > 0 {
-            allocating_ticks.push((i, allocated));
+        let mut events = 0;
+        while events_rx.try_recv().is_ok() {
+            events += 1;
         }
-        while events_rx.try_recv().is_ok() {}
+        if events == 0 && !released {
+            checked += 1;
+            if allocated > 0 {
+                allocating_ticks.push((i, allocated));
+            }
+        }
     }
+    assert!(checked >= 295, "only {checked} ticks checked");
     stop.store(true, Ordering::Relaxed);
     let running_seen = reader.join().unwrap();
     let snapshot = handles.snapshot();
     assert!(
-        snapshot.servo_commands - servos_before >= 295,
+        snapshot.servo_commands - servos_before >= 290,
         "it streamed: {} servo commands",
         snapshot.servo_commands - servos_before
     );

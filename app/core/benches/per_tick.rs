@@ -106,6 +106,8 @@ fn running_gate(now: Timestamp, measured: &BimanualTarget) -> SafetyGate {
             teleop: None,
             scheduled: true,
             hold_refused: false,
+            motion_refused: false,
+            shaped: None,
         })
     };
     tick(now.add_secs_f64(-0.03), false, &[]);
@@ -158,6 +160,8 @@ fn benches(c: &mut Criterion) {
         teleop: None,
         scheduled: true,
         hold_refused: false,
+        motion_refused: false,
+        shaped: None,
     };
     // The ensemble's oldest chunk is observed long before the gate's resume, which would make
     // it stale: re-stamp the candidate as observed now, so the tick streams.

@@ -149,6 +149,8 @@ pub enum HoldReason {
         /// `|anchor time − capture time|`, seconds.
         skew_s: f64,
     },
+    /// The backend refused a motion command: the arm is not where it was told to go.
+    CommandRefused,
     /// The frames one query saw were captured too far apart.
     FrameSkew {
         /// Newest capture minus oldest, seconds.
@@ -195,6 +197,7 @@ impl fmt::Display for HoldReason {
                 "chunk anchor pose measured {:.0} ms away from its frames",
                 skew_s * 1e3
             ),
+            HoldReason::CommandRefused => write!(f, "the robot refused a motion command"),
             HoldReason::FrameSkew { span_s } => write!(
                 f,
                 "the policy's frames were captured {:.0} ms apart",

@@ -95,6 +95,14 @@ pub struct TickInput<'a> {
     pub scheduled: bool,
     /// The backend refused the hold the gate asked for last tick (for either arm).
     pub hold_refused: bool,
+    /// The backend refused last tick's motion command (servo or teleoperation) for either
+    /// arm: the step reference is no longer where the arm was told to go.
+    pub motion_refused: bool,
+    /// The target the control loop would send in place of the candidate's own (the resume
+    /// blend shapes it). The candidate's own target still passes the finite, deviation and
+    /// workspace checks, so shaping can never turn a far or wild target into motion; the
+    /// step and speed checks apply to what is sent.
+    pub shaped: Option<&'a BimanualTarget>,
 }
 
 /// What the control loop must send this tick.
@@ -184,8 +192,9 @@ pub struct SafetyGate {
     /// Per source: samples from it were ignored (not configured) and that was logged.
     ignored_logged: [bool; DeadmanSource::ALL.len()],
     deadman_held: bool,
-    /// A release has been seen since the gate last started holding.
-    release_seen: bool,
+    /// Per source: released (not freshly held) at some tick since the gate last started
+    /// holding (or armed). Every momentary source must be, to resume.
+    released_since_hold: [bool; DeadmanSource::ALL.len()],
     /// When the current Running episode began; chunks observed earlier are stale.
     running_since: Option<Timestamp>,
     /// The last target sent in this Running or Teleop episode (the step limits' reference).
@@ -239,7 +248,7 @@ impl SafetyGate {
             awaiting_release: [None; DeadmanSource::ALL.len()],
             ignored_logged: [false; DeadmanSource::ALL.len()],
             deadman_held: false,
-            release_seen: true,
+            released_since_hold: [true; DeadmanSource::ALL.len()],
             running_since: None,
             last_sent: None,
             last_sent_at: None,
@@ -385,10 +394,15 @@ impl SafetyGate {
                 }
                 continue;
             }
-            // Refused, not kept: stored, a sample stamped ahead of the clock would count as a
-            // fresh press once the clock caught up, hiding any release sent in between.
+            // A "held" stamped ahead of the clock is refused, not kept: stored, it would count
+            // as a fresh press once the clock caught up, hiding any release sent in between.
+            // A release is never thrown away: stamped ahead, it counts from now.
+            let mut sample = sample;
             if sample.sampled_at.seconds_since(now) > FUTURE_TOLERANCE_S {
-                continue;
+                if sample.held {
+                    continue;
+                }
+                sample.sampled_at = now;
             }
             // The operator's own release, after the held sample whose heartbeat was lost.
             if !sample.held
@@ -446,10 +460,38 @@ impl SafetyGate {
             }
             self.deadman_held = held;
         }
-        if !held {
-            self.release_seen = true;
+        for k in 0..self.config.deadman_sources.len() {
+            let source = self.config.deadman_sources[k];
+            if !self.source_fresh_held(source, now) {
+                self.released_since_hold[source_index(source)] = true;
+            }
         }
         held
+    }
+
+    /// A source the operator presses and releases (a presence sensor is not one: the
+    /// surgeon stays seated between presses).
+    fn momentary(source: DeadmanSource) -> bool {
+        source != DeadmanSource::OperatorPresent
+    }
+
+    /// Every configured momentary source was released since the gate last held: a
+    /// taped-down pedal beside a pressed key never counts as a new press.
+    fn all_released_since_hold(&self) -> bool {
+        self.config
+            .deadman_sources
+            .iter()
+            .filter(|s| Self::momentary(**s))
+            .all(|s| self.released_since_hold[source_index(*s)])
+    }
+
+    /// The first configured momentary source that is held now.
+    fn held_momentary_source(&self, now: Timestamp) -> Option<DeadmanSource> {
+        self.config
+            .deadman_sources
+            .iter()
+            .copied()
+            .find(|s| Self::momentary(*s) && self.source_fresh_held(*s, now))
     }
 
     /// Age of the newest robot state, or `None` if there is none.
@@ -540,7 +582,12 @@ impl SafetyGate {
             },
         );
         self.hold_reason = Some(reason);
-        self.release_seen = !self.deadman_held;
+        // Every momentary source held now must be released again before a resume.
+        for k in 0..self.config.deadman_sources.len() {
+            let source = self.config.deadman_sources[k];
+            self.released_since_hold[source_index(source)] =
+                !self.source_fresh_held(source, input.now);
+        }
         self.set_state(input.now, GateState::Holding);
         self.hold_command(input)
     }
@@ -581,8 +628,18 @@ impl SafetyGate {
                 }
                 let refusal = if let Some(problem) = self.robot_failure(input) {
                     Some(problem.to_string())
+                } else if let Some(source) = self.held_momentary_source(now) {
+                    Some(format!(
+                        "the {} is held; release every deadman source before arming",
+                        source.label()
+                    ))
                 } else if deadman_held {
                     Some("the deadman is held; release it before arming".to_owned())
+                } else if !self.approved.is_empty() {
+                    Some(
+                        "an arm command (enable, home) was just sent; arm once the arm is ready"
+                            .to_owned(),
+                    )
                 } else if info.cameras.is_empty() {
                     Some(format!("policy `{}` lists no cameras", info.name))
                 } else {
@@ -601,6 +658,9 @@ impl SafetyGate {
                     },
                 );
                 self.policy = Some(Arc::new(info.clone()));
+                // A fresh start: a hold watched from before belongs to the operator's time.
+                self.hold = None;
+                self.released_since_hold = [true; DeadmanSource::ALL.len()];
                 self.set_state(now, GateState::Armed);
             }
             Request::Disarm => match self.state {
@@ -623,6 +683,8 @@ impl SafetyGate {
                 if self.state == GateState::Fault {
                     self.fault = None;
                     self.policy = None;
+                    // The operator has seen the fault: a hold still unproven is not a new one.
+                    self.hold = None;
                     self.log(now, EventKind::FaultAcknowledged);
                     let to = if self.robot_fresh(input) {
                         GateState::Idle
@@ -635,7 +697,20 @@ impl SafetyGate {
                 }
             }
             Request::EmergencyStop => {
-                *command = self.enter_fault(input, FaultReason::OperatorStop);
+                if self.state == GateState::Fault {
+                    // The latched reason is the one the operator must see; hold again.
+                    self.log(
+                        now,
+                        EventKind::RequestIgnored {
+                            request: request.name().to_owned(),
+                            reason: "a fault is already latched (its reason is kept); holding"
+                                .to_owned(),
+                        },
+                    );
+                    *command = self.hold_command(input);
+                } else {
+                    *command = self.enter_fault(input, FaultReason::OperatorStop);
+                }
             }
             Request::ArmCommand { arm, command: c } => {
                 if !matches!(self.state, GateState::Idle | GateState::Disconnected) {
@@ -698,6 +773,22 @@ impl SafetyGate {
             }
         }
 
+        // A motion command the backend refused: the arm is not where the gate believes it
+        // sent it, so the step reference is gone; hold.
+        if input.motion_refused && command == GateCommand::None {
+            match self.state {
+                GateState::Running => {
+                    command = self.enter_holding(input, HoldReason::CommandRefused);
+                }
+                GateState::Teleop => {
+                    self.log(now, EventKind::TeleopStopped);
+                    self.set_state(now, GateState::Idle);
+                    command = self.hold_command(input);
+                }
+                _ => {}
+            }
+        }
+
         match self.state {
             GateState::Disconnected => {
                 if self.robot_fresh(input) {
@@ -730,8 +821,8 @@ impl SafetyGate {
                 };
             }
             GateState::Armed | GateState::Holding => {
-                let may_start =
-                    deadman_held && (self.state == GateState::Armed || self.release_seen);
+                let may_start = deadman_held
+                    && (self.state == GateState::Armed || self.all_released_since_hold());
                 if may_start {
                     // Resume from the CURRENT pose: discard stale targets, re-query. This
                     // tick's candidate predates the reset, so nothing moves until a fresh one.
@@ -739,7 +830,7 @@ impl SafetyGate {
                     self.running_since = Some(now);
                     self.last_sent = None;
                     self.last_sent_at = None;
-                    self.release_seen = false;
+                    self.released_since_hold = [false; DeadmanSource::ALL.len()];
                     self.log(now, EventKind::Resumed);
                     reset_execution = true;
                 }
@@ -880,8 +971,8 @@ impl SafetyGate {
         Some(command)
     }
 
-    /// After the settle time, an arm still moving is "did not hold" (a fault, or in Fault a
-    /// log entry and another hold).
+    /// After the settle time, an arm still moving is "did not hold" (a fault; in Fault, a log
+    /// entry). With no policy armed the check lasts a window only (the operator's arms).
     fn check_hold_stopped(&mut self, input: &TickInput<'_>) -> GateCommand {
         let Some(watch) = self.hold else {
             return GateCommand::None;
@@ -920,13 +1011,15 @@ impl SafetyGate {
             let moved_m = (measured.get(arm) - settled.get(arm)).norm();
             if moved_m > self.config.hold_drift_m {
                 if self.state == GateState::Fault {
+                    // Latched already: the arms may be moved by hand to recover (the dVRK's
+                    // clutch button, an instrument removed): logged once, never fought.
                     if !watch.drift_logged {
                         self.log(now, EventKind::HoldDrift { arm, moved_m });
                         if let Some(w) = self.hold.as_mut() {
                             w.drift_logged = true;
                         }
                     }
-                    return self.hold_command(input);
+                    return GateCommand::None;
                 }
                 self.hold = None;
                 let command = self.enter_fault(
@@ -1204,9 +1297,11 @@ impl SafetyGate {
             );
         }
 
-        let mut target = candidate.target;
+        // The policy's own target, and what would be sent (the resume blend's shaping).
+        let mut raw = candidate.target;
+        let mut target = input.shaped.copied().unwrap_or(raw);
         for arm in ArmId::ALL {
-            if !target.get(arm).is_finite() {
+            if !(raw.get(arm).is_finite() && target.get(arm).is_finite()) {
                 return self.enter_fault(input, FaultReason::NonFiniteTarget { arm });
             }
         }
@@ -1214,7 +1309,7 @@ impl SafetyGate {
         // Jaw range: clip (as the arm itself would), and log when clipping starts.
         let [jaw_min, jaw_max] = self.config.jaw_range_rad;
         for arm in ArmId::ALL {
-            let requested = target.get(arm).jaw_rad;
+            let requested = raw.get(arm).jaw_rad;
             let clipping = requested < jaw_min || requested > jaw_max;
             let clipped = requested.clamp(jaw_min, jaw_max);
             if clipping && !*self.jaw_clipping.get(arm) {
@@ -1229,7 +1324,9 @@ impl SafetyGate {
                 );
             }
             *self.jaw_clipping.get_mut(arm) = clipping;
-            target.get_mut(arm).jaw_rad = clipped;
+            raw.get_mut(arm).jaw_rad = clipped;
+            let sent = target.get_mut(arm);
+            sent.jaw_rad = sent.jaw_rad.clamp(jaw_min, jaw_max);
         }
 
         // Hard checks for both arms before any soft one, so a hold never masks a fault.
@@ -1246,11 +1343,20 @@ impl SafetyGate {
         let mut soft: Option<HoldReason> = None;
         for arm in ArmId::ALL {
             let r = reference.as_ref().map(|r| r.get(arm));
-            match self.check_arm(arm, target.get(arm), r, interval_s, robot) {
-                Ok(()) => {}
-                Err(Refusal::Fault(reason)) => return self.enter_fault(input, reason),
-                Err(Refusal::Hold(reason)) => {
-                    soft.get_or_insert(reason);
+            // The policy's own target: finite, near the measured pose, inside the workspace
+            // (shaping can never turn a far target into motion); what is sent: all of that,
+            // and within the speed and step limits.
+            let checks = [
+                self.check_arm(arm, raw.get(arm), None, interval_s, robot),
+                self.check_arm(arm, target.get(arm), r, interval_s, robot),
+            ];
+            for check in checks {
+                match check {
+                    Ok(()) => {}
+                    Err(Refusal::Fault(reason)) => return self.enter_fault(input, reason),
+                    Err(Refusal::Hold(reason)) => {
+                        soft.get_or_insert(reason);
+                    }
                 }
             }
         }

@@ -37,21 +37,15 @@ pub fn limit_step(
     target
 }
 
-/// The share of the speed and step limits a resume blend may use, so that the blend plus the
-/// gate's rounding never reaches a limit.
-pub const RAMP_LIMIT_FRACTION: f64 = 0.8;
-
-/// How long after its nominal end a blend that has not caught up with the chunk gives up
-/// (the chunk moves faster than the blend may), seconds: from then on the gate judges the
-/// chunk's own targets, and a jump faults.
-pub const RAMP_GRACE_S: f64 = 1.0;
-
-/// After a (re)start, targets blend from the pose measured at the start into the chunk's
-/// over `duration_s` (smoothstep: zero velocity at both ends), so the first command is the
-/// current pose and the robot never jumps to where the chunk already is. Each blended target
-/// is also stepped from the previous one within [`RAMP_LIMIT_FRACTION`] of the speed and step
-/// limits: a chunk that starts far from the measured pose (or an anchor that moved while the
-/// arm held) makes the blend slower, never a fault of its own making.
+/// After a (re)start, targets blend from the pose measured when the first chunk arrives
+/// into the chunk's over `duration_s` (smoothstep: zero velocity at both ends), so the first
+/// command is the current pose and the robot never jumps to where the chunk already is.
+/// Each blended target is also stepped from the previous one within the speed and step
+/// limits, so a chunk that starts a few millimetres away makes the blend slower, never a
+/// step fault of the blend's own making. It never gives up: a policy faster than the limits
+/// is followed at the limits while its own targets run away from the tool, until the gate's
+/// deviation check on the policy's own target faults (the gate checks that target
+/// separately: shaping never turns a far target into motion).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ResumeRamp {
     from: BimanualTarget,
@@ -78,7 +72,7 @@ impl ResumeRamp {
     }
 
     /// The blended target at `now` for the chunk's `target`; `true` once the blend has
-    /// caught up with the chunk (or given up, see [`RAMP_GRACE_S`]).
+    /// caught up with the chunk (from then on the chunk's own targets are sent).
     pub fn apply(
         &mut self,
         now: Timestamp,
@@ -86,9 +80,8 @@ impl ResumeRamp {
         config: &SafetyConfig,
     ) -> (BimanualTarget, bool) {
         let started = *self.started_at.get_or_insert(now);
-        let elapsed_s = now.seconds_since(started);
         let alpha = if self.duration_s > 0.0 {
-            (elapsed_s / self.duration_s).clamp(0.0, 1.0)
+            (now.seconds_since(started) / self.duration_s).clamp(0.0, 1.0)
         } else {
             1.0
         };
@@ -97,21 +90,10 @@ impl ResumeRamp {
         let limited = match self.last {
             None => self.from,
             Some((previous, at)) => {
-                let scaled = SafetyConfig {
-                    max_step_translation_m: config.max_step_translation_m * RAMP_LIMIT_FRACTION,
-                    max_step_rotation_rad: config.max_step_rotation_rad * RAMP_LIMIT_FRACTION,
-                    max_step_jaw_rad: config.max_step_jaw_rad * RAMP_LIMIT_FRACTION,
-                    max_speed_translation_m_per_s: config.max_speed_translation_m_per_s
-                        * RAMP_LIMIT_FRACTION,
-                    max_speed_rotation_rad_per_s: config.max_speed_rotation_rad_per_s
-                        * RAMP_LIMIT_FRACTION,
-                    max_speed_jaw_rad_per_s: config.max_speed_jaw_rad_per_s * RAMP_LIMIT_FRACTION,
-                    ..config.clone()
-                };
                 let interval_s = now.seconds_since(at);
                 previous
                     .as_ref()
-                    .map(|arm, p| limit_step(p, blended.get(arm), &scaled, interval_s))
+                    .map(|arm, p| limit_step(p, blended.get(arm), config, interval_s))
             }
         };
         self.last = Some((limited, now));
@@ -121,7 +103,7 @@ impl ResumeRamp {
                 && rotation_distance_rad(&l.camera_from_tool, &t.camera_from_tool) < 1e-6
                 && (l.jaw_rad - t.jaw_rad).abs() < 1e-6
         });
-        let done = (alpha >= 1.0 && caught_up) || elapsed_s > self.duration_s + RAMP_GRACE_S;
+        let done = alpha >= 1.0 && caught_up;
         (if done { *target } else { limited }, done)
     }
 }
@@ -172,7 +154,7 @@ mod tests {
             let (out, d) = ramp.apply(t, &chunk, &c);
             let step =
                 translation_distance_m(&out.psm1.camera_from_tool, &previous.psm1.camera_from_tool);
-            assert!(step <= 0.001 * RAMP_LIMIT_FRACTION + 1e-12, "{step}");
+            assert!(step <= 0.001 + 1e-12, "{step}");
             if ticks == 14 {
                 // Half way through the smoothstep, half way there.
                 assert!((out.psm1.camera_from_tool.translation.x - 0.002).abs() < 1e-9);
@@ -183,6 +165,28 @@ mod tests {
         }
         assert_eq!(ticks, 30);
         assert!((previous.psm2.camera_from_tool.translation.x + 0.004).abs() < 1e-15);
+    }
+
+    #[test]
+    fn a_policy_faster_than_the_limits_is_followed_at_the_limits_and_never_caught() {
+        let c = SafetyConfig::default();
+        let from = Bimanual::new(at(0.0, 0.3), at(0.0, 0.3));
+        let mut ramp = ResumeRamp::new(from, 0.3);
+        let mut t = Timestamp::from_secs_f64(1.0);
+        let (mut previous, _) = ramp.apply(t, &from, &c);
+        for i in 1..100 {
+            t = t.add_secs_f64(0.01);
+            // The chunk moves 2 mm per 10 ms: twice the speed limit.
+            let chunk = Bimanual::new(at(0.002 * f64::from(i), 0.3), at(0.0, 0.3));
+            let (out, done) = ramp.apply(t, &chunk, &c);
+            assert!(!done, "tick {i}: a blend never catches a policy faster than the limits");
+            let step = translation_distance_m(
+                &out.psm1.camera_from_tool,
+                &previous.psm1.camera_from_tool,
+            );
+            assert!(step <= c.allowed_step(0.01).translation_m + 1e-12, "{step}");
+            previous = out;
+        }
     }
 
     #[test]

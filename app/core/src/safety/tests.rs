@@ -55,6 +55,10 @@ struct Fixture {
     refuse_holds: bool,
     /// Last tick's command was a hold the backend refused.
     hold_refused: bool,
+    /// The next tick reports that last tick's motion command was refused.
+    motion_refused: bool,
+    /// What the control loop would send instead of the candidate's target (a resume blend).
+    shaped: Option<BimanualTarget>,
     /// The robot follows servo targets (false: it keeps moving on its own, see `drift_m`).
     follow: bool,
     /// Added to PSM1's measured x every tick (an arm that does not stop).
@@ -91,6 +95,8 @@ impl Fixture {
             early: false,
             refuse_holds: false,
             hold_refused: false,
+            motion_refused: false,
+            shaped: None,
             follow: true,
             drift_m: 0.0,
             psm2_alive: true,
@@ -162,6 +168,8 @@ impl Fixture {
             teleop: self.teleop.as_ref(),
             scheduled: !std::mem::take(&mut self.early),
             hold_refused: self.hold_refused,
+            motion_refused: std::mem::take(&mut self.motion_refused),
+            shaped: self.shaped.as_ref(),
         });
         self.hold_refused = self.refuse_holds && matches!(out.command, GateCommand::Hold(_));
         let targets = match out.command {
@@ -525,6 +533,8 @@ fn future_dated_and_out_of_order_samples_do_not_count() {
         teleop: None,
         scheduled: true,
         hold_refused: false,
+        motion_refused: false,
+        shaped: None,
     });
     assert_eq!(out.state, GateState::Armed);
     // A release sample that arrives late but is newer than an earlier "held" wins.
@@ -557,6 +567,8 @@ fn future_dated_and_out_of_order_samples_do_not_count() {
         teleop: None,
         scheduled: true,
         hold_refused: false,
+        motion_refused: false,
+        shaped: None,
     });
     assert!(!g.snapshot(t).deadman_held);
 }
@@ -1041,6 +1053,8 @@ fn a_tie_between_held_and_released_samples_is_a_release() {
         teleop: None,
         scheduled: true,
         hold_refused: false,
+        motion_refused: false,
+        shaped: None,
     });
     assert!(is_hold(&out), "{out:?}");
 }
@@ -1284,6 +1298,8 @@ fn only_a_release_after_the_lost_heartbeat_re_enables_the_source() {
         teleop: None,
         scheduled: true,
         hold_refused: false,
+        motion_refused: false,
+        shaped: None,
     });
     assert_eq!(out.state, GateState::Holding);
 }
