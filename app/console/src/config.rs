@@ -184,8 +184,7 @@ pub struct ConsoleConfig {
     pub control: ControlSection,
     /// The deadman.
     pub deadman: DeadmanSection,
-    /// The safety limits (any subset of the table; missing fields take the core's defaults;
-    /// no table at all takes the console's, which allow the experts' faster wrist turns).
+    /// The safety limits (any subset of the table; missing fields take their defaults).
     pub safety: Option<SafetyConfig>,
     /// Policies.
     pub policies: PoliciesSection,
@@ -293,19 +292,74 @@ impl ConsoleConfig {
         safety
             .validate()
             .map_err(|e| invalid("safety", e.to_string()))?;
+        // The core checks that the limits make sense together; an operator's console also
+        // refuses limits that would defeat the rules they stand for.
+        let bounds: [(&str, f64, f64, &str); 12] = [
+            (
+                "safety.deadman_timeout_s",
+                safety.deadman_timeout_s,
+                0.5,
+                "s: a frozen input must stop motion within half a second",
+            ),
+            (
+                "safety.teleop_timeout_s",
+                safety.teleop_timeout_s,
+                0.5,
+                "s: a released clutch must stop teleoperation within half a second",
+            ),
+            (
+                "safety.max_step_translation_m",
+                safety.max_step_translation_m,
+                0.005,
+                "m: one command may not move the tool more than 5 mm",
+            ),
+            (
+                "safety.max_step_rotation_rad",
+                safety.max_step_rotation_rad,
+                0.1,
+                "rad per command",
+            ),
+            (
+                "safety.max_step_jaw_rad",
+                safety.max_step_jaw_rad,
+                0.2,
+                "rad per command",
+            ),
+            (
+                "safety.max_speed_translation_m_per_s",
+                safety.max_speed_translation_m_per_s,
+                0.5,
+                "m/s",
+            ),
+            (
+                "safety.max_deviation_translation_m",
+                safety.max_deviation_translation_m,
+                0.03,
+                "m",
+            ),
+            ("safety.max_frame_age_s", safety.max_frame_age_s, 1.0, "s"),
+            ("safety.max_chunk_age_s", safety.max_chunk_age_s, 2.0, "s"),
+            ("safety.max_state_age_s", safety.max_state_age_s, 0.5, "s"),
+            (
+                "safety.hold_settle_s",
+                safety.hold_settle_s,
+                2.0,
+                "s: a hold not proven within 2 s is no hold",
+            ),
+            ("safety.hold_drift_m", safety.hold_drift_m, 0.01, "m"),
+        ];
+        for (field, value, max, unit) in bounds {
+            if value > max {
+                return Err(invalid(field, format!("is {value}; at most {max} {unit}")));
+            }
+        }
         Ok(())
     }
 
     /// The safety limits in force: the file's table (or the defaults), with the control
     /// period and the deadman sources from their own sections.
     pub fn safety_config(&self) -> SafetyConfig {
-        let mut safety = self.safety.clone().unwrap_or_else(|| SafetyConfig {
-            // The scripted experts turn the wrist at up to ~120 °/s (the needle hand-over);
-            // 200 °/s (2° per 10 ms) keeps a margin above that, and above a tick running late.
-            max_step_rotation_rad: 0.035,
-            max_speed_rotation_rad_per_s: 3.5,
-            ..SafetyConfig::default()
-        });
+        let mut safety = self.safety.clone().unwrap_or_default();
         safety.control_period_s = 1.0 / self.control.rate_hz;
         safety.deadman_sources = self.deadman.sources.clone();
         safety
@@ -333,6 +387,15 @@ mod tests {
         assert!(e.to_string().contains("juggling"), "{e}");
         let e = ConsoleConfig::parse(path, "[deadman]\nsources = []\n").unwrap_err();
         assert!(e.to_string().contains("deadman.sources"), "{e}");
+        // Limits that would defeat their rule: a 30 s heartbeat, a 5 cm command.
+        let e = ConsoleConfig::parse(path, "[safety]\ndeadman_timeout_s = 30.0\n").unwrap_err();
+        assert!(e.to_string().contains("safety.deadman_timeout_s"), "{e}");
+        let e =
+            ConsoleConfig::parse(path, "[safety]\nmax_step_translation_m = 0.05\n").unwrap_err();
+        assert!(
+            e.to_string().contains("safety.max_step_translation_m"),
+            "{e}"
+        );
         let e = ConsoleConfig::parse(path, "[policies]\nprovider = \"tpu\"\n").unwrap_err();
         assert!(e.to_string().contains("policies.provider"), "{e}");
         let e = ConsoleConfig::parse(path, "[cameras]\nframerate = 30\n").unwrap_err();

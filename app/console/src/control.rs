@@ -590,9 +590,7 @@ impl ControlLoop {
             ControlMessage::Gate(Request::EmergencyStop) => true,
             // The clutch released: teleoperation stops at once, not when its goal goes stale.
             ControlMessage::Teleop(goal) => {
-                goal.psm1.is_none()
-                    && goal.psm2.is_none()
-                    && self.gate.state() == GateState::Teleop
+                goal.psm1.is_none() && goal.psm2.is_none() && self.gate.state() == GateState::Teleop
             }
             _ => false,
         }
@@ -690,7 +688,9 @@ impl ControlLoop {
                     .robot
                     .as_ref()
                     .map(|r| ResumeRamp::new(measured_target(r), self.config.resume_ramp_s));
-            } else if self.gap && let Some((last, _)) = self.last_servo {
+            } else if self.gap
+                && let Some((last, _)) = self.last_servo
+            {
                 // A target back after a gap (inference was slow and every contributor
                 // expired) blends in from the last command sent: the policy's plan moved on
                 // while the arm held still, and jumping to it would trip the step limit.
@@ -1409,7 +1409,12 @@ mod tests {
             std::thread::sleep(Duration::from_millis(2));
         }
         thread.stop();
-        let last: Vec<ArmCommand> = lock(&fake.sent).iter().rev().take(2).map(|c| c.command).collect();
+        let last: Vec<ArmCommand> = lock(&fake.sent)
+            .iter()
+            .rev()
+            .take(2)
+            .map(|c| c.command)
+            .collect();
         assert_eq!(last, vec![ArmCommand::Hold, ArmCommand::Hold]);
     }
 
@@ -1423,7 +1428,9 @@ mod tests {
         let before = rig.fake.measured();
         let measured = before;
         let far: Vec<BimanualTarget> = (0..50)
-            .map(|_| measured.map(|_, p| ArmTarget::new(Pose::translation(0.03, 0.0, 0.0) * p, 0.3)))
+            .map(|_| {
+                measured.map(|_, p| ArmTarget::new(Pose::translation(0.03, 0.0, 0.0) * p, 0.3))
+            })
             .collect();
         rig.handles.chunks.put(TimedChunk {
             targets: far.into(),
@@ -1443,7 +1450,8 @@ mod tests {
             rig.handles.snapshot().gate.fault,
             Some(srt_core::safety::FaultReason::TargetFarFromMeasured { .. })
         ));
-        let moved = srt_core::frames::translation_distance_m(&rig.fake.measured().psm1, &before.psm1);
+        let moved =
+            srt_core::frames::translation_distance_m(&rig.fake.measured().psm1, &before.psm1);
         assert!(moved < 1e-9, "moved {moved} m toward a far target");
     }
 

@@ -991,3 +991,18 @@ impl eframe::App for ConsoleApp {
 fn task_switch_allowed(state: GateState) -> bool {
     matches!(state, GateState::Idle | GateState::Disconnected)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Defect 10: a task switch tears a pipeline down, so it is allowed only where nothing
+    /// moves (the pipeline built meanwhile is dropped if the console left Idle).
+    #[test]
+    fn tasks_switch_only_where_nothing_moves() {
+        for state in GateState::ALL {
+            let allowed = matches!(state, GateState::Idle | GateState::Disconnected);
+            assert_eq!(task_switch_allowed(state), allowed, "{state}");
+        }
+    }
+}

@@ -464,22 +464,31 @@ fn load(
     }
 }
 
-/// A bundle's identity: the hash of every file in its directory (name and content), in
-/// name order, so a retrained or edited bundle is another policy.
+/// A bundle's identity: the hash of every file under its directory, subdirectories
+/// included (a graph may live in `sub/`, with external data beside it), each with its path
+/// relative to the bundle, in path order, so a retrained or edited bundle is another policy.
 fn bundle_id(dir: &std::path::Path) -> Result<PolicyId, String> {
-    let read_dir = |e: std::io::Error| format!("{}: cannot read the bundle: {e}", dir.display());
-    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(read_dir)?
-        .filter_map(Result::ok)
-        .map(|e| e.path())
-        .filter(|p| p.is_file())
-        .collect();
+    let cannot = |p: &std::path::Path, e: std::io::Error| {
+        format!("{}: cannot read the bundle: {e}", p.display())
+    };
+    let mut files: Vec<PathBuf> = Vec::new();
+    let mut pending = vec![dir.to_path_buf()];
+    while let Some(d) = pending.pop() {
+        for entry in std::fs::read_dir(&d).map_err(|e| cannot(&d, e))? {
+            let path = entry.map_err(|e| cannot(&d, e))?.path();
+            if path.is_dir() {
+                pending.push(path);
+            } else if path.is_file() {
+                files.push(path);
+            }
+        }
+    }
     files.sort();
     let mut parts: Vec<Vec<u8>> = Vec::with_capacity(files.len() * 2);
     for file in &files {
-        let name = file.file_name().map(|n| n.to_string_lossy().into_owned());
-        parts.push(name.unwrap_or_default().into_bytes());
-        parts.push(std::fs::read(file).map_err(read_dir)?);
+        let relative = file.strip_prefix(dir).unwrap_or(file);
+        parts.push(relative.to_string_lossy().into_owned().into_bytes());
+        parts.push(std::fs::read(file).map_err(|e| cannot(file, e))?);
     }
     let refs: Vec<&[u8]> = parts.iter().map(Vec::as_slice).collect();
     Ok(PolicyId::of(&refs))
@@ -605,5 +614,38 @@ fn query(
                 None,
             )
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn a_bundle_s_id_changes_with_any_file_in_it_subdirectories_included() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path();
+        std::fs::write(dir.join("manifest.toml"), "name = 'x'").unwrap();
+        std::fs::create_dir(dir.join("sub")).unwrap();
+        std::fs::write(dir.join("sub").join("act.onnx"), [1u8, 2, 3]).unwrap();
+        let a = bundle_id(dir).unwrap();
+        assert_eq!(bundle_id(dir).unwrap(), a, "stable");
+        std::fs::write(dir.join("sub").join("act.onnx"), [1u8, 2, 4]).unwrap();
+        let b = bundle_id(dir).unwrap();
+        assert_ne!(
+            a, b,
+            "a retrained graph in a subdirectory is another policy"
+        );
+        std::fs::rename(
+            dir.join("sub").join("act.onnx"),
+            dir.join("sub").join("dp.onnx"),
+        )
+        .unwrap();
+        assert_ne!(
+            bundle_id(dir).unwrap(),
+            b,
+            "a renamed file is another bundle"
+        );
     }
 }

@@ -135,12 +135,13 @@ impl Default for SafetyConfig {
             control_period_s: 0.01,
             deadman_timeout_s: 0.1,
             deadman_sources: vec![DeadmanSource::Keyboard],
-            // 1 mm per 10 ms = 0.1 m/s; 0.02 rad per 10 ms ≈ 115 °/s; jaw 0.05 rad per tick.
+            // 0.1 m/s (1 mm per 10 ms); 200 °/s (2° per 10 ms: the scripted experts turn the
+            // wrist at up to ~120 °/s, and a margin above that); jaw 5 rad/s.
             max_step_translation_m: 0.001,
-            max_step_rotation_rad: 0.02,
+            max_step_rotation_rad: 0.035,
             max_step_jaw_rad: 0.05,
             max_speed_translation_m_per_s: 0.1,
-            max_speed_rotation_rad_per_s: 2.0,
+            max_speed_rotation_rad_per_s: 3.5,
             max_speed_jaw_rad_per_s: 5.0,
             max_deviation_translation_m: 0.01,
             max_deviation_rotation_rad: 0.35,
@@ -260,6 +261,48 @@ impl SafetyConfig {
                 expected: "at least one control period (control_period_s), or every tick would see the heartbeat lost",
             });
         }
+        // Limits that only make sense against the control period or each other.
+        let relations: [(&'static str, f64, bool, &'static str); 5] = [
+            (
+                "max_state_age_s",
+                self.max_state_age_s,
+                self.max_state_age_s >= 2.0 * self.control_period_s,
+                "at least two control periods, or every tick between two robot states would see them stale",
+            ),
+            (
+                "max_chunk_age_s",
+                self.max_chunk_age_s,
+                self.max_chunk_age_s >= 2.0 * self.control_period_s,
+                "at least two control periods, or no chunk could ever be executed",
+            ),
+            (
+                "hold_settle_s",
+                self.hold_settle_s,
+                self.hold_settle_s >= 2.0 * self.control_period_s,
+                "at least two control periods, or a decelerating arm would count as not holding",
+            ),
+            (
+                "max_frame_skew_s",
+                self.max_frame_skew_s,
+                self.max_frame_skew_s <= self.max_frame_age_s,
+                "at most max_frame_age_s: frames further apart than that are stale anyway",
+            ),
+            (
+                "teleop_timeout_s",
+                self.teleop_timeout_s,
+                self.teleop_timeout_s >= self.control_period_s,
+                "at least one control period",
+            ),
+        ];
+        for (field, value, holds, expected) in relations {
+            if !holds {
+                return Err(ConfigError {
+                    field,
+                    value: value.to_string(),
+                    expected,
+                });
+            }
+        }
         let [lo, hi] = self.jaw_range_rad;
         if !(lo.is_finite() && hi.is_finite() && lo < hi) {
             return Err(ConfigError {
@@ -308,7 +351,7 @@ mod tests {
         // One period at the default 100 Hz: the old per-tick limits.
         let a = c.allowed_step(0.01);
         assert!((a.translation_m - 0.001).abs() < 1e-12);
-        assert!((a.rotation_rad - 0.02).abs() < 1e-12);
+        assert!((a.rotation_rad - 0.035).abs() < 1e-12);
         assert!((a.jaw_rad - 0.05).abs() < 1e-12);
         // A command 1 ms after the last (a 1 kHz loop, or an early tick) may move a tenth.
         let a = c.allowed_step(0.001);
@@ -319,6 +362,44 @@ mod tests {
         // Zero or nonsense time allows nothing.
         assert!(c.allowed_step(0.0).translation_m.abs() < 1e-15);
         assert!(c.allowed_step(f64::NAN).translation_m.abs() < 1e-15);
+    }
+
+    #[test]
+    fn limits_that_defeat_the_period_are_refused_with_the_reason() {
+        for (c, field) in [
+            (
+                SafetyConfig {
+                    max_chunk_age_s: 0.001,
+                    ..SafetyConfig::default()
+                },
+                "max_chunk_age_s",
+            ),
+            (
+                SafetyConfig {
+                    max_frame_skew_s: 10.0,
+                    ..SafetyConfig::default()
+                },
+                "max_frame_skew_s",
+            ),
+            (
+                SafetyConfig {
+                    control_period_s: 0.1,
+                    ..SafetyConfig::default()
+                },
+                "max_state_age_s",
+            ),
+            (
+                SafetyConfig {
+                    hold_settle_s: 0.001,
+                    ..SafetyConfig::default()
+                },
+                "hold_settle_s",
+            ),
+        ] {
+            let e = c.validate().unwrap_err();
+            assert_eq!(e.field, field, "{e}");
+            assert!(e.to_string().contains(field), "{e}");
+        }
     }
 
     #[test]

@@ -179,11 +179,12 @@ mod tests {
             // The chunk moves 2 mm per 10 ms: twice the speed limit.
             let chunk = Bimanual::new(at(0.002 * f64::from(i), 0.3), at(0.0, 0.3));
             let (out, done) = ramp.apply(t, &chunk, &c);
-            assert!(!done, "tick {i}: a blend never catches a policy faster than the limits");
-            let step = translation_distance_m(
-                &out.psm1.camera_from_tool,
-                &previous.psm1.camera_from_tool,
+            assert!(
+                !done,
+                "tick {i}: a blend never catches a policy faster than the limits"
             );
+            let step =
+                translation_distance_m(&out.psm1.camera_from_tool, &previous.psm1.camera_from_tool);
             assert!(step <= c.allowed_step(0.01).translation_m + 1e-12, "{step}");
             previous = out;
         }

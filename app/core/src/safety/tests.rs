@@ -642,12 +642,12 @@ fn per_step_translation_rotation_and_jaw_limits_fault() {
             ..
         })
     ));
-    // Rotation: 0.03 rad against 0.02.
+    // Rotation: 0.05 rad against 0.035.
     let mut f = Fixture::running(config.clone());
     f.fresh_candidate(0.0);
     if let Some(c) = f.candidate.as_mut() {
         c.target.psm2.camera_from_tool.rotation *=
-            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.03);
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.05);
     }
     f.tick();
     assert!(matches!(
@@ -1302,6 +1302,60 @@ fn only_a_release_after_the_lost_heartbeat_re_enables_the_source() {
         shaped: None,
     });
     assert_eq!(out.state, GateState::Holding);
+    // A release delivered late but sampled after the lost heartbeat counts: then a press
+    // resumes.
+    let now = now.add_secs_f64(TICK_S);
+    f.clock.set(now);
+    let late_release = DeadmanSample {
+        source: DeadmanSource::Keyboard,
+        held: false,
+        sampled_at: now.add_secs_f64(-0.004),
+    };
+    let held_now = DeadmanSample {
+        held: true,
+        sampled_at: now,
+        ..late_release
+    };
+    f.robot.received_at = now;
+    f.robot.arms.psm1.measured_at = now;
+    f.robot.arms.psm2.measured_at = now;
+    for fr in &mut f.frames {
+        fr.1 = now;
+    }
+    let input = TickInput {
+        now,
+        robot: Some(&f.robot),
+        deadman: &[late_release],
+        camera_frames: &f.frames,
+        candidate: None,
+        policy_error: None,
+        requests: &[],
+        teleop: None,
+        scheduled: true,
+        hold_refused: false,
+        motion_refused: false,
+        shaped: None,
+    };
+    assert_eq!(f.gate.tick(&input).state, GateState::Holding);
+    assert!(f.gate.snapshot(now).awaiting_release.is_empty());
+    let now = now.add_secs_f64(TICK_S);
+    let mut robot = f.robot.clone();
+    robot.received_at = now;
+    robot.arms.psm1.measured_at = now;
+    robot.arms.psm2.measured_at = now;
+    let frames: Vec<_> = f.frames.iter().map(|(c, _)| (*c, now)).collect();
+    let held_now = DeadmanSample {
+        sampled_at: now,
+        ..held_now
+    };
+    let out = f.gate.tick(&TickInput {
+        now,
+        robot: Some(&robot),
+        camera_frames: &frames,
+        deadman: &[held_now],
+        ..input
+    });
+    assert_eq!(out.state, GateState::Running);
 }
 
 /// Defect 6: in Fault only acknowledge and stop are accepted; every refusal is logged.
@@ -1646,4 +1700,47 @@ fn the_period_and_the_speed_limit_span_episodes() {
         &before,
     );
     assert!(moved <= 0.0006 + 1e-9, "{moved}");
+}
+
+/// Review finding: with two momentary sources, a taped-down one must be noticed, at arming
+/// and at every resume (the AND of all sources alone never sees it).
+#[test]
+fn a_taped_down_source_is_noticed_at_arming_and_at_every_resume() {
+    let config = SafetyConfig {
+        deadman_sources: vec![DeadmanSource::FootPedal, DeadmanSource::Keyboard],
+        ..SafetyConfig::default()
+    };
+    let mut f = Fixture::new(config);
+    f.source = DeadmanSource::Keyboard;
+    // The pedal is taped down; the keyboard is released.
+    f.extra_sources = vec![(DeadmanSource::FootPedal, true)];
+    f.tick();
+    f.requests.push(Request::Arm(policy()));
+    f.tick();
+    assert_eq!(f.gate.state(), GateState::Idle);
+    assert!(f.has_event(
+        |e| matches!(e, EventKind::ArmRefused { reason } if reason.contains("foot pedal"))
+    ));
+    // Untaped: arms, and both pressed run.
+    f.extra_sources = vec![(DeadmanSource::FootPedal, false)];
+    f.tick();
+    f.requests.push(Request::Arm(policy()));
+    f.tick();
+    assert_eq!(f.gate.state(), GateState::Armed);
+    f.extra_sources = vec![(DeadmanSource::FootPedal, true)];
+    f.deadman = Some(true);
+    assert_eq!(f.tick().state, GateState::Running);
+    // The keyboard is released and pressed again while the pedal stays down: no resume.
+    f.deadman = Some(false);
+    assert!(is_hold(&f.tick()));
+    f.deadman = Some(true);
+    for _ in 0..10 {
+        f.fresh_candidate(0.0001);
+        assert_eq!(f.tick().state, GateState::Holding);
+    }
+    // The pedal released and pressed too: running.
+    f.extra_sources = vec![(DeadmanSource::FootPedal, false)];
+    f.tick();
+    f.extra_sources = vec![(DeadmanSource::FootPedal, true)];
+    assert_eq!(f.tick().state, GateState::Running);
 }
