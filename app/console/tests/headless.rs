@@ -121,29 +121,51 @@ fn camera_centric_fails_and_tool_centric_succeeds_on_the_same_scene() {
         .replace("preset = \"realistic\"", "preset = \"uncalibrated\"");
     assert!(sim.contains("\"uncalibrated\""));
     std::fs::write(dir.join("simulator.toml"), sim).unwrap();
+    // Both representations under the same limits. The deviation limit is raised from 10 mm
+    // to the console's maximum, 30 mm: camera-centric's absolute targets are 10-22 mm off on
+    // this robot, and at the default the gate faults them at once (checked at the end).
     std::fs::write(
         dir.join("console.toml"),
+        format!(
+            "[console]\nsimulator_config = {:?}\n[cameras]\nscale = 0.25\n\
+             [safety]\nmax_deviation_translation_m = 0.03\n",
+            dir.join("simulator.toml")
+        ),
+    )
+    .unwrap();
+    std::fs::write(
+        dir.join("default_limits.toml"),
         format!(
             "[console]\nsimulator_config = {:?}\n[cameras]\nscale = 0.25\n",
             dir.join("simulator.toml")
         ),
     )
     .unwrap();
-    let run = |representation: &str| -> serde_json::Value {
+    let launch = |representation: &str, config: &str, duration_s: &str| {
         let out = Command::new(env!("CARGO_BIN_EXE_srt-console"))
-            .args(["--headless", "--task", "tissue_lift", "--duration-s", "40"])
-            .args(["--hold-s", "39", "--representation", representation])
+            .args([
+                "--headless",
+                "--task",
+                "tissue_lift",
+                "--duration-s",
+                duration_s,
+            ])
+            .args(["--hold-s", duration_s, "--representation", representation])
             .arg("--config")
-            .arg(dir.join("console.toml"))
+            .arg(dir.join(config))
             .arg("--log-dir")
-            .arg(dir.join(representation))
+            .arg(dir.join(format!("{representation}-{config}")))
             .env("NODEVICE_SELECT", "1")
             .output()
             .unwrap();
-        let stdout = String::from_utf8_lossy(&out.stdout);
-        let stderr = String::from_utf8_lossy(&out.stderr);
+        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
         let report: serde_json::Value = serde_json::from_str(&stdout)
             .unwrap_or_else(|e| panic!("{representation}: no report ({e}): {stdout}\n{stderr}"));
+        (report, stderr)
+    };
+    let run = |representation: &str| -> serde_json::Value {
+        let (report, stderr) = launch(representation, "console.toml", "40");
         assert_eq!(
             report["reached_running"], true,
             "{representation}: never ran: {report}\n{stderr}"
@@ -170,5 +192,18 @@ fn camera_centric_fails_and_tool_centric_succeeds_on_the_same_scene() {
     assert_eq!(
         absolute["live_task_success"], false,
         "camera-centric, the live scene's detector: {absolute}"
+    );
+    // At the default 10 mm deviation limit the gate refuses camera-centric's first targets:
+    // a target far from the measured pose is a fault, never blended in.
+    let (refused, stderr) = launch("camera_centric", "default_limits.toml", "8");
+    let fault = refused["fault"].as_str().unwrap_or_default();
+    assert!(
+        fault.contains("from the measured pose"),
+        "camera-centric at the default limits: {refused}\n{stderr}"
+    );
+    assert!(
+        refused["psm1_moved_mm"].as_f64().unwrap_or(1e9) < 1.0
+            && refused["psm2_moved_mm"].as_f64().unwrap_or(1e9) < 1.0,
+        "{refused}"
     );
 }
