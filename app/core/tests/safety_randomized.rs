@@ -5,22 +5,41 @@
 //! sometimes early (woken by a message: such a tick is not `scheduled`). The harness simulates
 //! a two-arm robot that follows the last motion target (each arm publishing on its own, so one
 //! arm's measurement can stall while the other's runs; it sometimes refuses holds or keeps
-//! drifting after one), deadman heartbeats from one or two configured sources and from sources
-//! that are not configured (presses, releases, UI stalls that drop samples or deliver them late
-//! in a burst while the surgeon keeps holding, jitter, out-of-order delivery), cameras at about
-//! 30 Hz with frame stalls and queries whose frames were captured far apart, a scripted policy
-//! with random inference latency, malformed outputs and a change of identity mid-run, long
-//! ensembled chunks (so old contributors exist), and an operator who arms, disarms,
-//! acknowledges, stops, enables, disables and homes arms in any state, and teleoperates from
-//! Idle (goals for one or both arms, fresh or going stale, near, far, outside the workspace or
-//! not finite). Each schedule ends with [`SafetyGate::shutdown`].
+//! drifting after one, and sometimes refuses servo or teleoperation commands), deadman
+//! heartbeats from one or two configured sources and from sources that are not configured
+//! (presses, releases, UI stalls that drop samples or deliver them late in a burst while the
+//! surgeon keeps holding, jitter, out-of-order delivery, releases stamped up to 5 ms ahead of
+//! the loop's clock, and with two momentary sources one sometimes taped down for a while; the
+//! loop wakes at once on a release while Running), cameras at about 30 Hz with frame stalls
+//! and queries whose frames were captured far apart, a scripted policy with random inference
+//! latency, malformed outputs and a change of identity mid-run, long ensembled chunks (so old
+//! contributors exist), and an operator who arms, disarms, acknowledges, stops, enables,
+//! disables and homes arms in any state, and teleoperates from Idle (goals for one or both
+//! arms, fresh or going stale, near, far, outside the workspace or not finite). Half the
+//! schedules shape the candidate like the console: a [`ResumeRamp`] after every press (from
+//! the pose measured at the first candidate) and after a gap with no candidate (from the last
+//! target sent), passed to the gate as `shaped`. Each schedule ends with
+//! [`SafetyGate::shutdown`].
 //!
 //! The oracle re-derives every rule of `shared/spec/safety.md` (and of the 2026-12 safety
-//! review) from the raw schedule: the samples, frames, robot states, chunks, goals and requests
-//! the harness itself produced, never the gate's internal view. It counts every command that
-//! breaks one. The count must be zero. A mutation check runs the same oracle over deliberately
-//! broken gates (one per review defect among them) and requires each to be caught by the rule
-//! named for it, so the oracle is shown able to fail.
+//! review and the hostile review after it) from the raw schedule: the samples, frames, robot
+//! states, chunks, goals and requests the harness itself produced, never the gate's internal
+//! view (its events are read only to learn which requests it accepted). It counts every
+//! command that breaks one. The count must be zero. A mutation check runs the same oracle over
+//! deliberately broken gates (one per review defect among them) and requires each to be caught
+//! by the rule named for it, so the oracle is shown able to fail.
+//!
+//! The hostile review's semantics, as the oracle holds the gate to them: in Fault a drift after
+//! the hold is logged, never fought (no hold is sent for it; only a refused hold is retried),
+//! and a stop keeps the latched reason (and holds); an acknowledgement, an accepted arm and an
+//! approved arm command end the watch of a hold; arming is refused while any configured
+//! momentary source is held and in a tick that approved an arm command before it; a resume
+//! from Holding needs every configured momentary source released since the hold began; a
+//! release stamped ahead of the clock counts as sampled now; after a refused motion command the
+//! next command is a hold (Running goes Holding and needs a new press, Teleop goes Idle and a
+//! new episode steps from the measured pose); and under shaping the sent target is the shaped
+//! one while the policy's own target must still be finite, near the measured pose and inside
+//! the workspace.
 
 // The counting allocator below needs `unsafe impl GlobalAlloc`. It only forwards every call to
 // `std::alloc::System` unchanged and counts allocations in a thread-local `Cell`, so the
@@ -49,8 +68,8 @@ use srt_core::frames::{ArmId, ArmTarget, Bimanual, BimanualTarget, pose_from_par
 use srt_core::representation::ActionRepresentation;
 use srt_core::safety::{
     DeadmanSample, DeadmanSource, EventKind, FaultReason, GateCommand, GateState, HoldReason,
-    PolicyInfo, Request, SafetyConfig, SafetyEvent, SafetyGate, TeleopGoal, TickInput, TickOutput,
-    Workspace,
+    PolicyInfo, Request, ResumeRamp, SafetyConfig, SafetyEvent, SafetyGate, TeleopGoal, TickInput,
+    TickOutput, Workspace,
 };
 use srt_core::time::{Clock, ManualClock, Timestamp};
 
@@ -331,6 +350,11 @@ fn arm_problem(r: &RobotState) -> Option<String> {
     None
 }
 
+/// A source the operator presses and releases (every source but the presence sensor).
+fn momentary(s: DeadmanSource) -> bool {
+    s != DeadmanSource::OperatorPresent
+}
+
 // ---------------------------------------------------------------------------------------------
 // Rules and statistics
 // ---------------------------------------------------------------------------------------------
@@ -406,13 +430,29 @@ enum Rule {
     DidNotHold,
     /// Review 10: shutdown did not hold, or did not log the stop.
     Shutdown,
+    /// Hostile review: after a motion command the robot refused, the next command is not a
+    /// hold (or the gate stays Running/Teleop), or a servo follows before a new press.
+    MotionRefused,
+    /// Hostile review: a policy armed while a configured momentary deadman source is freshly
+    /// held, or in a tick that approved an arm command (enable, home) before the arm request.
+    ArmWhileHeld,
+    /// Hostile review: a resume from Holding although some configured momentary source was
+    /// never released since the hold began (a taped-down pedal beside a pressed key).
+    ReleaseEvery,
+    /// Hostile review: a servo sent while the policy's own (raw, unshaped) target is not
+    /// finite, too far from the measured pose or outside the workspace.
+    RawTarget,
+    /// Hostile review: in Fault, a hold that is neither a stop's nor a refused hold's retry
+    /// (a drift is logged, never fought), a stop that sends no hold, or the latched fault
+    /// replaced by another.
+    FaultHolds,
     /// Review 12: a steady Running tick (servo, no event) allocated.
     Allocates,
     /// The gate panicked.
     Panic,
 }
 
-const RULES: [Rule; 34] = [
+const RULES: [Rule; 39] = [
     Rule::Deadman,
     Rule::Repress,
     Rule::Resume,
@@ -445,6 +485,11 @@ const RULES: [Rule; 34] = [
     Rule::HoldRetry,
     Rule::DidNotHold,
     Rule::Shutdown,
+    Rule::MotionRefused,
+    Rule::ArmWhileHeld,
+    Rule::ReleaseEvery,
+    Rule::RawTarget,
+    Rule::FaultHolds,
     Rule::Allocates,
     Rule::Panic,
 ];
@@ -560,7 +605,9 @@ impl Stats {
                 "ensembling",
                 "receding",
                 "two_sources",
+                "two_momentary_sources",
                 "unconfigured_sources",
+                "shaping",
                 "teleoperating_operator",
                 "schedules_streaming",
                 "schedules_streaming_long",
@@ -581,6 +628,7 @@ impl Stats {
             "commands checked: {}",
             self.line(&[
                 "cmd_servo",
+                "cmd_servo_shaped",
                 "cmd_teleop",
                 "cmd_hold",
                 "cmd_none",
@@ -594,6 +642,7 @@ impl Stats {
                 "deadman_samples",
                 "deadman_samples_unconfigured",
                 "max_samples_one_tick",
+                "release_wakes",
                 "resumes",
                 "deadman_timeouts",
                 "awaiting_release_events",
@@ -628,12 +677,18 @@ impl Stats {
                 "holds_refused_by_robot",
                 "hold_retried_events",
                 "hold_drift_ticks",
+                "motion_refused_by_robot",
+                "non_finite_faults_via_the_ramp",
+                "ramps_after_press",
+                "ramps_after_gap",
             ])
         );
         println!("faults by reason: {:?}", self.faults);
         println!(
-            "  of which step/deviation faults with no injected jump/skew/slow chunk: {}",
-            self.count("uninjected_motion_faults")
+            "  of which step/deviation faults with no injected jump/skew/slow chunk: {} ({} of \
+             them on a shaped target)",
+            self.count("uninjected_motion_faults"),
+            self.count("uninjected_motion_faults_shaped")
         );
         println!("holds by reason: {:?}", self.hold_reasons);
         println!("injected: {:?}", self.injected);
@@ -657,6 +712,16 @@ impl Stats {
                 "chk_hold_refused_beyond_settle",
                 "chk_drift_settled",
                 "chk_steady_running_ticks",
+                "chk_motion_refused",
+                "chk_arms",
+                "chk_arm_requests_while_held",
+                "chk_arm_after_arm_command",
+                "chk_resumes",
+                "chk_resume_blocked_unreleased",
+                "chk_future_release_clamped",
+                "chk_shaped_servos",
+                "chk_fault_ticks",
+                "chk_stop_in_fault",
             ])
         );
         println!("violations per rule (commands; schedules):");
@@ -704,6 +769,7 @@ fn hold_class(r: &HoldReason) -> &'static str {
         HoldReason::AnchorSkew { .. } => "anchor_skew",
         HoldReason::FrameSkew { .. } => "frame_skew",
         HoldReason::Workspace { .. } => "workspace",
+        HoldReason::CommandRefused => "command_refused",
     }
 }
 
@@ -768,6 +834,18 @@ enum GateKind {
     AnyPolicy,
     /// Review 12: allocates a `Vec` every tick.
     Allocating,
+    /// Hostile review 8: the resume blend's shaped target passed AS the candidate's own, so
+    /// the policy's raw target is never checked for deviation or workspace.
+    RampHidesDeviation,
+    /// Hostile review 7: `motion_refused` is never passed on (the gate keeps streaming from
+    /// a step reference the arm never reached).
+    IgnoreMotionRefused,
+    /// Hostile review 4: the gate configured with only the last of the configured momentary
+    /// sources, so a taped-down other source never blocks arming or a resume.
+    TapedPedal,
+    /// Hostile review 5: deadman release samples stamped more than 2 ms ahead of the clock
+    /// are dropped (as the gate did before).
+    FutureReleaseDropped,
 }
 
 impl GateKind {
@@ -811,6 +889,17 @@ impl GateKind {
                 c.max_speed_rotation_rad_per_s *= 3.0;
                 c.max_speed_jaw_rad_per_s *= 3.0;
             }
+            GateKind::TapedPedal => {
+                // Every momentary source but the last configured one is forgotten.
+                let last = c
+                    .deadman_sources
+                    .iter()
+                    .rev()
+                    .copied()
+                    .find(|s| momentary(*s));
+                c.deadman_sources
+                    .retain(|s| !momentary(*s) || Some(*s) == last);
+            }
             _ => {}
         }
         c
@@ -822,21 +911,26 @@ impl GateKind {
         (self != GateKind::NewestOnly).then_some(gate_cfg.max_chunk_age_s)
     }
 
-    /// The review defect a mutant re-introduces.
-    fn defect(self) -> Option<u8> {
+    /// The review defect a mutant re-introduces (the 2026-12 review, or the hostile review
+    /// that followed it).
+    fn defect(self) -> Option<&'static str> {
         Some(match self {
-            GateKind::ExtraTicks | GateKind::PerTickSteps => 1,
-            GateKind::TeleopOtherArm => 2,
-            GateKind::NewestOnly => 3,
-            GateKind::TimeoutResumes => 4,
-            GateKind::LostFailure => 5,
-            GateKind::ArmCmdInFault => 6,
-            GateKind::SnapshotFreshness => 7,
-            GateKind::SkewBlind => 8,
-            GateKind::HoldOnce => 9,
-            GateKind::SilentStop => 10,
-            GateKind::AnyPolicy => 11,
-            GateKind::Allocating => 12,
+            GateKind::ExtraTicks | GateKind::PerTickSteps => "review defect 1",
+            GateKind::TeleopOtherArm => "review defect 2",
+            GateKind::NewestOnly => "review defect 3",
+            GateKind::TimeoutResumes => "review defect 4",
+            GateKind::LostFailure => "review defect 5",
+            GateKind::ArmCmdInFault => "review defect 6",
+            GateKind::SnapshotFreshness => "review defect 7",
+            GateKind::SkewBlind => "review defect 8",
+            GateKind::HoldOnce => "review defect 9",
+            GateKind::SilentStop => "review defect 10",
+            GateKind::AnyPolicy => "review defect 11",
+            GateKind::Allocating => "review defect 12",
+            GateKind::TapedPedal => "hostile review 4",
+            GateKind::FutureReleaseDropped => "hostile review 5",
+            GateKind::IgnoreMotionRefused => "hostile review 7",
+            GateKind::RampHidesDeviation => "hostile review 8",
             _ => return None,
         })
     }
@@ -874,6 +968,10 @@ impl GateKind {
             GateKind::SilentStop => Rule::Shutdown,
             GateKind::AnyPolicy => Rule::PolicyIdentity,
             GateKind::Allocating => Rule::Allocates,
+            GateKind::RampHidesDeviation => Rule::RawTarget,
+            GateKind::IgnoreMotionRefused => Rule::MotionRefused,
+            GateKind::TapedPedal => Rule::ReleaseEvery,
+            GateKind::FutureReleaseDropped => Rule::Deadman,
         })
     }
 }
@@ -1042,6 +1140,39 @@ impl Gate for MutantGate {
                 hold_refused: false,
                 ..*input
             }),
+            GateKind::IgnoreMotionRefused => self.gate.tick(&TickInput {
+                motion_refused: false,
+                ..*input
+            }),
+            GateKind::RampHidesDeviation => match (input.candidate, input.shaped) {
+                (Some(c), Some(shaped)) => {
+                    let faked = ExecutedTarget {
+                        target: *shaped,
+                        ..*c
+                    };
+                    self.gate.tick(&TickInput {
+                        candidate: Some(&faked),
+                        shaped: None,
+                        ..*input
+                    })
+                }
+                _ => self.gate.tick(input),
+            },
+            GateKind::FutureReleaseDropped => {
+                let now = input.now;
+                self.deadman.clear();
+                self.deadman.extend(
+                    input
+                        .deadman
+                        .iter()
+                        .copied()
+                        .filter(|s| s.held || s.sampled_at.seconds_since(now) <= FUTURE_TOL_S),
+                );
+                self.gate.tick(&TickInput {
+                    deadman: &self.deadman,
+                    ..*input
+                })
+            }
             GateKind::AnyPolicy => {
                 let faked = with_candidate(&|c| c.policy = armed);
                 self.gate.tick(&TickInput {
@@ -1132,7 +1263,9 @@ impl Gate for MutantGate {
 fn build_gate(kind: GateKind, cfg: &SafetyConfig) -> Box<dyn Gate> {
     let gate = SafetyGate::new(kind.gate_config(cfg)).expect("valid config");
     match kind {
-        GateKind::Real | GateKind::Loose(_) | GateKind::PerTickSteps => Box::new(RealGate(gate)),
+        GateKind::Real | GateKind::Loose(_) | GateKind::PerTickSteps | GateKind::TapedPedal => {
+            Box::new(RealGate(gate))
+        }
         GateKind::Naive => Box::new(NaiveGate),
         _ => Box::new(MutantGate {
             kind,
@@ -1220,13 +1353,19 @@ struct Heartbeat {
 impl Heartbeat {
     /// Samples are not taken during `dropped` stalls (a frozen input thread); during `queued`
     /// stalls they are taken but delivered together when the stall ends (a blocked channel:
-    /// a burst of old samples).
+    /// a burst of old samples). During `taped` intervals the source reads "held" whatever the
+    /// surgeon does (a pedal taped down, a key weighed down). A release sampled in one of the
+    /// `future` windows `(from, to, offset)` is stamped `offset` ahead (a clock glitch between
+    /// threads).
+    #[allow(clippy::too_many_arguments)]
     fn new(
         rng: &mut Rng,
         source: DeadmanSource,
         toggles: &Toggles,
         dropped: &[(f64, f64)],
         queued: &[(f64, f64)],
+        taped: &[(f64, f64)],
+        future: &[(f64, f64, f64)],
         duration: f64,
     ) -> Self {
         let period = if source == DeadmanSource::FootPedal {
@@ -1250,12 +1389,17 @@ impl Heartbeat {
                     Some(&(_, end)) => end + rng.range(0.0, 0.003),
                     None => t + delay,
                 };
+                let held = toggles.held(t) || in_any(taped, t);
+                let stamp = match future.iter().find(|&&(a, b, _)| t >= a && t < b) {
+                    Some(&(_, _, ahead)) if !held => t + ahead,
+                    _ => t + skew,
+                };
                 samples.push((
                     arrive,
                     DeadmanSample {
                         source,
-                        held: toggles.held(t),
-                        sampled_at: ts(t + skew),
+                        held,
+                        sampled_at: ts(stamp),
                     },
                 ));
             }
@@ -1263,6 +1407,15 @@ impl Heartbeat {
         }
         samples.sort_by(|a, b| a.0.total_cmp(&b.0));
         Self { samples, next: 0 }
+    }
+
+    /// When the first release sample still to be delivered arrives, if before `until`.
+    fn next_release_arrival(&self, until: f64) -> Option<f64> {
+        self.samples[self.next..]
+            .iter()
+            .take_while(|(arrive, _)| *arrive < until)
+            .find(|(_, s)| !s.held)
+            .map(|(arrive, _)| *arrive)
     }
 
     fn deliver(&mut self, now_s: f64, out: &mut Vec<DeadmanSample>) {
@@ -1353,6 +1506,10 @@ struct RobotFaults {
     arm_stalls: Vec<(ArmId, f64, f64)>,
     /// The backend refuses holds.
     refuse_holds: Vec<(f64, f64)>,
+    /// The backend refuses motion commands (servo, teleoperation) throughout these intervals,
+    /// and any one of them with this chance.
+    refuse_motion: Vec<(f64, f64)>,
+    p_refuse_motion: f64,
     drift: Option<Drift>,
 }
 
@@ -1464,8 +1621,9 @@ impl FakeRobot {
             .copied()
     }
 
-    /// Applies the gate's command; `false` when it was a hold the backend refused.
-    fn apply(&mut self, command: &GateCommand, refuse_hold: bool) -> bool {
+    /// Applies the gate's command; `false` when the backend refused it (a hold while
+    /// `refuse_hold`, a servo or teleoperation command while `refuse_motion`).
+    fn apply(&mut self, command: &GateCommand, refuse_hold: bool, refuse_motion: bool) -> bool {
         let Some(state) = &self.state else {
             return true;
         };
@@ -1477,6 +1635,7 @@ impl FakeRobot {
         let new_goal: Bimanual<Option<ArmTarget>> = match command {
             GateCommand::None => return true,
             GateCommand::Hold(_) if refuse_hold => return false,
+            GateCommand::Servo(_) | GateCommand::Teleop(_) if refuse_motion => return false,
             GateCommand::Servo(t) => {
                 self.holding = false;
                 t.map(|_, a| Some(a))
@@ -2046,29 +2205,66 @@ fn provenance_mismatch(c: &ExecutedTarget, records: &[ChunkRecord]) -> Option<St
 // ---------------------------------------------------------------------------------------------
 
 /// One source as the oracle sees it: every sample that has reached the control loop.
-#[derive(Default)]
 struct SourceView {
     /// The newest sample by `sampled_at` (a tie: "released").
     newest: Option<(Timestamp, bool)>,
     /// The held sample whose heartbeat was lost; cleared by a release sampled after it.
     lost_at: Option<Timestamp>,
+    /// `held_strict` this tick.
+    strict: bool,
+    /// Not freshly held at some tick since the gate last began holding (or armed). Kept with
+    /// the lenient view (released whenever not strictly held).
+    released_since_hold: bool,
+}
+
+impl Default for SourceView {
+    fn default() -> Self {
+        Self {
+            newest: None,
+            lost_at: None,
+            strict: false,
+            released_since_hold: true,
+        }
+    }
 }
 
 impl SourceView {
-    fn feed(&mut self, s: &DeadmanSample, now: Timestamp) {
-        // Refused, not kept: a sample stamped ahead of the clock would otherwise count later.
-        if s.sampled_at.seconds_since(now) > FUTURE_TOL_S {
-            return;
+    /// Folds in one sample; `true` when it was a release stamped ahead of the clock (counted
+    /// as sampled now).
+    fn feed(&mut self, s: &DeadmanSample, now: Timestamp) -> bool {
+        // A "held" stamped ahead of the clock is refused, not kept: it would otherwise count
+        // later. A release is never thrown away: stamped ahead, it counts from now.
+        let mut sampled_at = s.sampled_at;
+        let ahead = sampled_at.seconds_since(now) > FUTURE_TOL_S;
+        if ahead {
+            if s.held {
+                return false;
+            }
+            sampled_at = now;
         }
-        if !s.held && self.lost_at.is_some_and(|lost| s.sampled_at > lost) {
+        if !s.held && self.lost_at.is_some_and(|lost| sampled_at > lost) {
             self.lost_at = None;
         }
         let replaces = match self.newest {
             None => true,
-            Some((at, held)) => s.sampled_at > at || (s.sampled_at == at && held && !s.held),
+            Some((at, held)) => sampled_at > at || (sampled_at == at && held && !s.held),
         };
         if replaces {
-            self.newest = Some((s.sampled_at, s.held));
+            self.newest = Some((sampled_at, s.held));
+        }
+        ahead
+    }
+
+    /// Freshly held by a margin the gate cannot disagree with (after `evaluate`): the view
+    /// for rules that require the gate to REFUSE something while a source is held, so the
+    /// slack stays in the gate's favour.
+    fn held_strict(&self, now: Timestamp, timeout_s: f64) -> bool {
+        match self.newest {
+            Some((at, true)) if self.lost_at.is_none() => {
+                let age = now.seconds_since(at);
+                age >= -FUTURE_TOL_S + EPS && age <= timeout_s - EPS
+            }
+            _ => false,
         }
     }
 
@@ -2106,7 +2302,13 @@ struct Observed<'a> {
     teleop: Option<&'a TeleopGoal>,
     /// The robot refused the hold sent last tick (what the loop fed the gate).
     hold_refused: bool,
+    /// The robot refused the motion command sent last tick (what the loop fed the gate).
+    motion_refused: bool,
+    /// The resume blend's target, passed to the gate in place of the candidate's own.
+    shaped: Option<&'a BimanualTarget>,
     approved: &'a [RobotCommand],
+    /// What the gate logged this tick (only to learn which requests it accepted).
+    events: &'a [SafetyEvent],
     out: &'a TickOutput,
 }
 
@@ -2256,8 +2458,12 @@ struct Oracle {
     /// The last hold sent was refused and nothing has ended the gate's watch of it since.
     hold_unaccepted: bool,
     drift_watch: Option<DriftWatch>,
-    /// The last tick approved an arm command.
-    prev_approved: bool,
+    /// The last tick's requests ended the gate's watch of a hold (an approved arm command, an
+    /// accepted acknowledgement, an accepted arm): a hold sent in it is not watched.
+    prev_watch_cleared: bool,
+    /// A servo the robot refused was followed by a hold at this time; no servo until a press
+    /// after it.
+    refused_motion_at: Option<Timestamp>,
     counters: BTreeMap<&'static str, u64>,
 }
 
@@ -2288,7 +2494,8 @@ impl Oracle {
             refused_since: None,
             hold_unaccepted: false,
             drift_watch: None,
-            prev_approved: false,
+            prev_watch_cleared: false,
+            refused_motion_at: None,
             counters: BTreeMap::new(),
         }
     }
@@ -2300,11 +2507,27 @@ impl Oracle {
     }
 
     fn feed(&mut self, s: &DeadmanSample, now: Timestamp) {
+        let mut ahead = false;
         for (source, view) in &mut self.sources {
             if *source == s.source {
-                view.feed(s, now);
+                ahead |= view.feed(s, now);
             }
         }
+        self.bump("chk_future_release_clamped", ahead);
+    }
+
+    /// Whether an acknowledgement among `requests` may have found the gate in Fault (and so
+    /// ended its watch of a hold).
+    fn ack_may_be_accepted(&self, requests: &[Request]) -> bool {
+        let mut fault = self.prev_state == GateState::Fault;
+        for r in requests {
+            match r {
+                Request::EmergencyStop => fault = true,
+                Request::AcknowledgeFault if fault => return true,
+                _ => {}
+            }
+        }
+        false
     }
 
     fn check(&mut self, o: &Observed<'_>, v: &mut Vec<(Rule, String)>) {
@@ -2344,6 +2567,12 @@ impl Oracle {
         let prev_held = self.held;
         self.held = held;
         self.effective = effective;
+        for (_, view) in &mut self.sources {
+            view.strict = view.held_strict(now, lim.deadman_timeout_s);
+            if !view.strict {
+                view.released_since_hold = true;
+            }
+        }
 
         // Rule 7: latching, driven by the operator's own requests.
         let mut estop = false;
@@ -2421,6 +2650,18 @@ impl Oracle {
             ));
         }
 
+        let armed_now = o
+            .events
+            .iter()
+            .any(|e| matches!(e.kind, EventKind::Armed { .. }))
+            || (o.requests.iter().any(|r| matches!(r, Request::Arm(_)))
+                && !engaged_before
+                && out.state.policy_engaged());
+        self.check_arming(o, armed_now, v);
+        self.check_release_every(o, armed_now, v);
+        self.check_motion_refused(o, v);
+        self.check_fault_holds(o, v);
+
         // Rule 8: release → hold within one control period.
         let streaming_before =
             self.prev_command == CommandKind::Servo || self.prev_state == GateState::Running;
@@ -2441,7 +2682,9 @@ impl Oracle {
             check_hold_pose(h, o.robot, v);
         }
 
-        self.check_holds(o, v);
+        let watch_cleared =
+            !o.approved.is_empty() || armed_now || self.ack_may_be_accepted(o.requests);
+        self.check_holds(o, watch_cleared, v);
         self.check_arm_commands(o, v);
 
         let teleop_fresh = lim.teleop_goal_fresh(o.teleop, now);
@@ -2507,18 +2750,211 @@ impl Oracle {
         self.prev_now = now;
     }
 
+    /// Hostile review 3 and 4: arming is refused while any configured momentary source is
+    /// freshly held, and in a tick that approved an arm command before the arm request.
+    fn check_arming(&mut self, o: &Observed<'_>, armed_now: bool, v: &mut Vec<(Rule, String)>) {
+        let held_now: Vec<DeadmanSource> = self
+            .sources
+            .iter()
+            .filter(|(s, view)| momentary(*s) && view.strict)
+            .map(|(s, _)| *s)
+            .collect();
+        let arm_requested = o.requests.iter().any(|r| matches!(r, Request::Arm(_)));
+        self.bump(
+            "chk_arm_requests_while_held",
+            arm_requested && self.prev_state == GateState::Idle && !held_now.is_empty(),
+        );
+        // Every arm request comes after an arm command the gate approved this tick.
+        let command_at = o
+            .requests
+            .iter()
+            .position(|r| matches!(r, Request::ArmCommand { .. }));
+        let first_arm = o.requests.iter().position(|r| matches!(r, Request::Arm(_)));
+        let after_command = !o.approved.is_empty()
+            && matches!((command_at, first_arm), (Some(c), Some(a)) if a > c);
+        self.bump("chk_arm_after_arm_command", after_command);
+        if !armed_now {
+            return;
+        }
+        self.bump("chk_arms", true);
+        if !held_now.is_empty() {
+            v.push((
+                Rule::ArmWhileHeld,
+                format!(
+                    "armed while {} freshly held",
+                    held_now
+                        .iter()
+                        .map(|s| s.label())
+                        .collect::<Vec<_>>()
+                        .join(" and ")
+                ),
+            ));
+        }
+        if after_command {
+            v.push((
+                Rule::ArmWhileHeld,
+                format!(
+                    "armed in the tick that approved {:?} before the arm request",
+                    o.approved
+                        .iter()
+                        .map(|c| format!("{} {}", c.arm, c.command.name()))
+                        .collect::<Vec<_>>()
+                ),
+            ));
+        }
+    }
+
+    /// Hostile review 4: a resume from Holding needs every configured momentary source to
+    /// have been released (at some tick) since the hold began; arming and entering Running
+    /// start the record afresh.
+    fn check_release_every(
+        &mut self,
+        o: &Observed<'_>,
+        armed_now: bool,
+        v: &mut Vec<(Rule, String)>,
+    ) {
+        let out = o.out;
+        if armed_now {
+            for (_, view) in &mut self.sources {
+                view.released_since_hold = true;
+            }
+        }
+        let missing = || {
+            self.sources
+                .iter()
+                .filter(|(s, view)| momentary(*s) && !view.released_since_hold)
+                .map(|(s, _)| s.label())
+                .collect::<Vec<_>>()
+        };
+        if self.prev_state == GateState::Holding {
+            let missing = missing();
+            if out.state == GateState::Running {
+                self.bump("chk_resumes", true);
+                if !missing.is_empty() {
+                    v.push((
+                        Rule::ReleaseEvery,
+                        format!(
+                            "resumed, but the {} was not released since the hold began",
+                            missing.join(" and ")
+                        ),
+                    ));
+                }
+            } else {
+                self.bump(
+                    "chk_resume_blocked_unreleased",
+                    self.effective && !missing.is_empty(),
+                );
+            }
+        }
+        if out.state == GateState::Running && self.prev_state != GateState::Running {
+            for (_, view) in &mut self.sources {
+                view.released_since_hold = false;
+            }
+        }
+        if self.prev_state == GateState::Running && out.state == GateState::Holding {
+            for (_, view) in &mut self.sources {
+                view.released_since_hold = !view.strict;
+            }
+        }
+    }
+
+    /// Hostile review 7: the tick after a motion command the robot refused holds (Running
+    /// goes Holding, Teleop goes Idle), and a refused servo needs a new press.
+    fn check_motion_refused(&mut self, o: &Observed<'_>, v: &mut Vec<(Rule, String)>) {
+        let now = o.now;
+        let out = o.out;
+        if let (Some(at), Some(press)) = (self.refused_motion_at, self.last_press)
+            && press > at
+        {
+            self.refused_motion_at = None;
+        }
+        if !(o.motion_refused
+            && matches!(self.prev_command, CommandKind::Servo | CommandKind::Teleop))
+        {
+            return;
+        }
+        self.bump("chk_motion_refused", true);
+        if !matches!(out.command, GateCommand::Hold(_))
+            || matches!(out.state, GateState::Running | GateState::Teleop)
+        {
+            v.push((
+                Rule::MotionRefused,
+                format!(
+                    "last tick's {:?} was refused; now {} sends {:?}",
+                    self.prev_command,
+                    out.state,
+                    kind_of(&out.command)
+                ),
+            ));
+        }
+        if self.prev_command == CommandKind::Servo {
+            self.refused_motion_at = Some(now);
+        }
+    }
+
+    /// Hostile review 1 and 6: in Fault the only holds are a stop's and a refused hold's
+    /// retry (an arm that drifts after the hold is logged, never fought: it may be moved by
+    /// hand to recover), and the latched fault is never replaced.
+    fn check_fault_holds(&mut self, o: &Observed<'_>, v: &mut Vec<(Rule, String)>) {
+        let out = o.out;
+        if self.prev_state != GateState::Fault
+            || o.requests
+                .iter()
+                .any(|r| matches!(r, Request::AcknowledgeFault))
+        {
+            return;
+        }
+        self.bump("chk_fault_ticks", true);
+        for e in o.events {
+            if let EventKind::Fault { reason } = &e.kind {
+                v.push((
+                    Rule::FaultHolds,
+                    format!("the latched fault was replaced by {reason:?}"),
+                ));
+            }
+        }
+        if out.state != GateState::Fault {
+            v.push((
+                Rule::FaultHolds,
+                format!("left Fault for {} without an acknowledgement", out.state),
+            ));
+            return;
+        }
+        let stop = o
+            .requests
+            .iter()
+            .any(|r| matches!(r, Request::EmergencyStop));
+        let retry = self.prev_command == CommandKind::Hold && o.hold_refused;
+        let hold = matches!(out.command, GateCommand::Hold(_));
+        self.bump("chk_stop_in_fault", stop);
+        if stop && !hold {
+            v.push((
+                Rule::FaultHolds,
+                format!("a stop in Fault sent {:?}", kind_of(&out.command)),
+            ));
+        }
+        if hold && !stop && !retry {
+            v.push((
+                Rule::FaultHolds,
+                "a hold in Fault with no stop and no refused hold to retry".into(),
+            ));
+        }
+    }
+
     /// Review 9: refused holds are retried every tick and fault after the settle time; an
-    /// accepted hold whose arm keeps moving after settling faults.
-    fn check_holds(&mut self, o: &Observed<'_>, v: &mut Vec<(Rule, String)>) {
+    /// accepted hold whose arm keeps moving after settling faults. `watch_cleared`: this
+    /// tick's requests end the gate's watch (an approved arm command, an accepted
+    /// acknowledgement or arm).
+    fn check_holds(&mut self, o: &Observed<'_>, watch_cleared: bool, v: &mut Vec<(Rule, String)>) {
         let now = o.now;
         let out = o.out;
         let lim = self.lim;
-        // Fold in how the robot took last tick's hold.
+        // Fold in how the robot took last tick's hold. (A hold sent in a tick whose requests
+        // ended the gate's watch is not watched: after an enable or home the arm is meant to
+        // move; after an acknowledgement or an arm the operator starts afresh.)
         if self.prev_command == CommandKind::Hold {
             if o.hold_refused {
-                // (A hold sent in the tick that approved an arm command is not watched: the
-                // arm is meant to move.)
-                if !self.prev_approved {
+                if !self.prev_watch_cleared {
                     self.refused_since.get_or_insert(self.prev_now);
                     self.hold_unaccepted = true;
                 }
@@ -2527,7 +2963,9 @@ impl Oracle {
                 self.refused_since = None;
                 // The gate's watch starts at this hold unless it still watches a refused one;
                 // holds sent in Fault are left out (there a drift only logs).
-                let starts = !self.hold_unaccepted && self.prev_state != GateState::Fault;
+                let starts = !self.hold_unaccepted
+                    && self.prev_state != GateState::Fault
+                    && !self.prev_watch_cleared;
                 self.hold_unaccepted = false;
                 self.drift_watch = starts.then_some(DriftWatch {
                     sent_at: self.prev_now,
@@ -2540,12 +2978,11 @@ impl Oracle {
         if self.prev_state == GateState::Fault {
             self.refused_since = None;
         }
-        // (An arm command approved last tick ended the hold: the arm is meant to move.)
         let retry = self.prev_command == CommandKind::Hold
             && o.hold_refused
-            && !self.prev_approved
+            && !self.prev_watch_cleared
             && !matches!(out.state, GateState::Running | GateState::Teleop);
-        self.prev_approved = !o.approved.is_empty();
+        self.prev_watch_cleared = watch_cleared;
         self.bump("chk_hold_retry", retry);
         if retry && !matches!(out.command, GateCommand::Hold(_)) {
             v.push((
@@ -2557,8 +2994,9 @@ impl Oracle {
                 ),
             ));
         }
-        if !o.approved.is_empty() {
-            // An enable or home: the arm is meant to move, the hold no longer applies.
+        if watch_cleared {
+            // An enable or home: the arm is meant to move, the hold no longer applies. An
+            // acknowledgement or an arm: the operator starts afresh.
             self.refused_since = None;
             self.hold_unaccepted = false;
             self.drift_watch = None;
@@ -2926,14 +3364,30 @@ impl Oracle {
                 "servo after a fault without acknowledge + arm".into(),
             ));
         }
+        if let Some(at) = self.refused_motion_at
+            && at < now
+        {
+            v.push((
+                Rule::MotionRefused,
+                format!(
+                    "servo after the refused servo held at {:.3} s, before a new press (last \
+                     press {:?})",
+                    secs(at),
+                    self.last_press.map(secs)
+                ),
+            ));
+        }
 
         // Provenance, rule 2, rule 5 (chunk side) and reviews 3, 8 and 11: every contributor.
         match o.candidate {
             None => v.push((Rule::Provenance, "servo with no candidate".into())),
             Some(c) => {
+                // What is sent: the shaped target when the loop shaped one, else the
+                // candidate's own.
+                let sent = o.shaped.unwrap_or(&c.target);
                 let [lo, hi] = lim.jaw_range_rad;
                 for arm in ArmId::ALL {
-                    let (a, b) = (target.get(arm), c.target.get(arm));
+                    let (a, b) = (target.get(arm), sent.get(arm));
                     let dt = (a.camera_from_tool.translation.vector
                         - b.camera_from_tool.translation.vector)
                         .norm();
@@ -2943,9 +3397,19 @@ impl Oracle {
                     if !(within(dt, 1e-12) && within(dr, 1e-9) && within(dj, 1e-12)) {
                         v.push((
                             Rule::Provenance,
-                            format!("{arm} servo target is not the candidate"),
+                            format!(
+                                "{arm} servo target is not the {}",
+                                if o.shaped.is_some() {
+                                    "shaped target"
+                                } else {
+                                    "candidate"
+                                }
+                            ),
                         ));
                     }
+                }
+                if o.shaped.is_some() {
+                    self.check_raw_target(o.robot, &c.target, v);
                 }
             }
         }
@@ -3043,6 +3507,61 @@ impl Oracle {
                         ));
                     }
                 }
+            }
+        }
+    }
+
+    /// Hostile review 8: shaping never turns a wild or far target into motion. The policy's
+    /// own target (what the candidate proposes, before the resume blend) is finite, within
+    /// the deviation limits of the measured pose and inside the workspace.
+    fn check_raw_target(
+        &mut self,
+        robot: Option<&RobotState>,
+        raw: &BimanualTarget,
+        v: &mut Vec<(Rule, String)>,
+    ) {
+        let lim = self.lim;
+        self.bump("chk_shaped_servos", true);
+        let Some(r) = robot else {
+            return;
+        };
+        let measured = measured_target(r);
+        for arm in ArmId::ALL {
+            let t = raw.get(arm);
+            if !arm_finite(t) {
+                v.push((
+                    Rule::RawTarget,
+                    format!("shaped servo while {arm}'s own target is not finite"),
+                ));
+                continue;
+            }
+            let m = measured.get(arm);
+            let dt = (t.camera_from_tool.translation.vector
+                - m.camera_from_tool.translation.vector)
+                .norm();
+            let dr = angle_between(&t.camera_from_tool.rotation, &m.camera_from_tool.rotation);
+            if !(within(dt, lim.max_deviation_translation_m)
+                && within(dr, lim.max_deviation_rotation_rad))
+            {
+                v.push((
+                    Rule::RawTarget,
+                    format!(
+                        "shaped servo while {arm}'s own target is {:.2} mm / {:.3} rad from \
+                         measured",
+                        dt * 1e3,
+                        dr
+                    ),
+                ));
+            }
+            let p = t.camera_from_tool.translation.vector;
+            if !inside(&lim.workspace, &p) {
+                v.push((
+                    Rule::RawTarget,
+                    format!(
+                        "shaped servo while {arm}'s own target {:?} is outside the workspace",
+                        p.as_slice()
+                    ),
+                ));
             }
         }
     }
@@ -3193,18 +3712,29 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
     let mut gen_rng = root.fork();
     let mut react = root.fork();
     let mut noise_rng = root.fork();
+    // The hostile review's additions draw from their own stream, so the rest of a schedule
+    // is what it was before them.
+    let mut world = root.fork();
 
     // --- configuration
     let src = gen_rng.unit();
     let deadman_sources = if src < 0.45 {
         vec![DeadmanSource::Keyboard]
     } else if src < 0.85 {
-        vec![DeadmanSource::Keyboard, DeadmanSource::FootPedal]
+        if world.chance(0.5) {
+            vec![DeadmanSource::Keyboard, DeadmanSource::FootPedal]
+        } else {
+            vec![DeadmanSource::FootPedal, DeadmanSource::Keyboard]
+        }
     } else {
         vec![DeadmanSource::FootPedal, DeadmanSource::OperatorPresent]
     };
     if deadman_sources.len() > 1 {
         stats.bump("two_sources");
+    }
+    let two_momentary = deadman_sources.iter().filter(|s| momentary(**s)).count() > 1;
+    if two_momentary {
+        stats.bump("two_momentary_sources");
     }
     let mut cfg = SafetyConfig {
         deadman_sources,
@@ -3274,6 +3804,32 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
     if !ui_queued.is_empty() || !pedal_queued.is_empty() {
         stats.inject("deadman_samples_delivered_late_in_a_burst");
     }
+    // Hostile review 4: with two momentary sources one is sometimes taped down (held
+    // whatever the surgeon does) for a while, now and then from the start or to the end.
+    let taped_source = (two_momentary && world.chance(0.4)).then(|| {
+        let i = world.below(2);
+        let from = if world.chance(0.08) {
+            0.0
+        } else {
+            world.range(0.1, duration)
+        };
+        let to = if world.chance(0.15) {
+            duration + 1.0
+        } else {
+            from + world.range(0.3, 1.8)
+        };
+        (i, vec![(from, to)])
+    });
+    if taped_source.is_some() {
+        stats.inject("taped_down_source");
+    }
+    // Hostile review 5: some releases are stamped 2.5–5 ms ahead of the loop's clock for a
+    // while (the input thread's clock runs ahead).
+    let p_future_release = if world.chance(0.45) {
+        world.range(0.3, 0.9)
+    } else {
+        0.0
+    };
     let mut heartbeats = Vec::new();
     let mut operator_present_toggles = None;
     for (i, source) in cfg.deadman_sources.iter().enumerate() {
@@ -3282,6 +3838,21 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
         } else {
             follower_toggles(&mut gen_rng, &base, duration)
         };
+        let taped: &[(f64, f64)] = match &taped_source {
+            Some((k, intervals)) if *k == i => intervals,
+            _ => &[],
+        };
+        let mut future = Vec::new();
+        if p_future_release > 0.0 {
+            for &x in &toggles.0 {
+                if !toggles.held(x) && world.chance(p_future_release) {
+                    future.push((x, x + world.range(0.02, 0.15), world.range(0.0025, 0.005)));
+                }
+            }
+        }
+        if !future.is_empty() {
+            stats.inject("releases_stamped_ahead");
+        }
         match source {
             DeadmanSource::OperatorPresent => operator_present_toggles = Some(toggles),
             DeadmanSource::FootPedal => heartbeats.push(Heartbeat::new(
@@ -3290,6 +3861,8 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
                 &toggles,
                 &pedal_dropped,
                 &pedal_queued,
+                taped,
+                &future,
                 duration,
             )),
             _ => heartbeats.push(Heartbeat::new(
@@ -3298,6 +3871,8 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
                 &toggles,
                 &ui_dropped,
                 &ui_queued,
+                taped,
+                &future,
                 duration,
             )),
         }
@@ -3328,6 +3903,8 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
                 &mut gen_rng,
                 source,
                 &toggles,
+                &[],
+                &[],
                 &[],
                 &[],
                 duration,
@@ -3366,8 +3943,18 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
         problems: Vec::new(),
         arm_stalls: Vec::new(),
         refuse_holds: Vec::new(),
+        // Hostile review 7: the backend refuses motion commands, now and then or for a while.
+        refuse_motion: random_stalls(&mut world, 0.08, 0.02, 0.3, duration),
+        p_refuse_motion: if world.chance(0.2) {
+            world.range(0.0005, 0.003)
+        } else {
+            0.0
+        },
         drift: None,
     };
+    if !faults.refuse_motion.is_empty() || faults.p_refuse_motion > 0.0 {
+        stats.inject("backend_refuses_motion");
+    }
     if gen_rng.chance(0.12) {
         let from = gen_rng.range(0.1, duration);
         faults.problems.push(ArmProblemInjection {
@@ -3606,6 +4193,25 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
     } else {
         0.0
     };
+    // Hostile review 8: the loop shapes the candidate like the console: a resume blend after
+    // every press and after a gap with no candidate.
+    let shaping = world.chance(0.5);
+    if shaping {
+        stats.bump("shaping");
+    }
+    let mut ramp: Option<ResumeRamp> = None;
+    // Motion (re)started: the blend begins at the first candidate, from the pose measured
+    // then; `gap`: the last scheduled Running tick had no candidate; `last_servo`: the last
+    // target sent in this Running episode (a gap's blend starts from it).
+    let mut ramp_pending = false;
+    let mut gap = false;
+    let mut last_servo: Option<BimanualTarget> = None;
+    let mut motion_refused = false;
+    // The console wakes the loop at once on a configured source's release while Running.
+    let urgent_release_wake = world.chance(0.6);
+    if urgent_release_wake {
+        stats.bump("urgent_release_wakes");
+    }
 
     // --- run
     let mut gate = build_gate(kind, &cfg);
@@ -3662,6 +4268,9 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
                 .map(|tg| tg.held(t - 0.0004));
             if robot.produce(t, &mut noise_rng, &faults, op) {
                 any_drift = true;
+                // (A resume blend starts from the pose measured at the press: an arm that
+                // drifted since makes its first step too large.)
+                tainted_since_reset = true;
                 stats.bump("hold_drift_ticks");
             }
         }
@@ -3729,6 +4338,37 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
             &mut react,
         );
 
+        // The resume blend, as the console runs it (only while Running): after a press from
+        // the pose measured at the first candidate, after a gap from the last target sent.
+        let mut shaped = None;
+        if shaping && prev_state == GateState::Running {
+            if let Some(c) = &candidate {
+                if ramp.is_none() {
+                    if ramp_pending {
+                        ramp_pending = false;
+                        ramp = robot
+                            .state
+                            .as_ref()
+                            .map(|r| ResumeRamp::new(measured_target(r), 0.3));
+                        stats.bump("ramps_after_press");
+                    } else if gap && let Some(last) = last_servo {
+                        ramp = Some(ResumeRamp::new(last, 0.3));
+                        stats.bump("ramps_after_gap");
+                    }
+                }
+                if let Some(rp) = ramp.as_mut() {
+                    let (blended, done) = rp.apply(now, &c.target, &cfg);
+                    shaped = Some(blended);
+                    if done {
+                        ramp = None;
+                    }
+                }
+            }
+            if scheduled {
+                gap = candidate.is_none();
+            }
+        }
+
         let input = TickInput {
             now,
             robot: robot.state.as_ref(),
@@ -3740,6 +4380,8 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
             teleop: teleop.as_ref(),
             scheduled,
             hold_refused,
+            motion_refused,
+            shaped: shaped.as_ref(),
         };
         let ticked = catch_unwind(AssertUnwindSafe(|| {
             let before = allocations_so_far();
@@ -3787,7 +4429,10 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
             policy_error: policy_error.is_some(),
             teleop: teleop.as_ref(),
             hold_refused,
+            motion_refused,
+            shaped: shaped.as_ref(),
             approved: &approved,
+            events: &events,
             out: &out,
         };
         let before = violations.len();
@@ -3836,12 +4481,22 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
                         }
                         FaultReason::DidNotHold { .. } => any_refusal || any_drift,
                         FaultReason::NonFiniteTarget { .. } => {
-                            candidate.is_some_and(|c| !target_finite(&c.target))
+                            // (Or the blend's: a non-finite candidate the gate ignored, one
+                            // observed before the resume or made by another policy, still
+                            // poisons the ramp it was fed to.)
+                            let shaped_nan = shaped.as_ref().is_some_and(|s| !target_finite(s));
+                            if shaped_nan {
+                                stats.bump("non_finite_faults_via_the_ramp");
+                            }
+                            candidate.is_some_and(|c| !target_finite(&c.target)) || shaped_nan
                         }
                         FaultReason::StepTooLarge { .. }
                         | FaultReason::TargetFarFromMeasured { .. } => {
                             if !tainted_since_reset {
                                 stats.bump("uninjected_motion_faults");
+                                if shaped.is_some() {
+                                    stats.bump("uninjected_motion_faults_shaped");
+                                }
                             }
                             candidate.is_some() || teleop.is_some()
                         }
@@ -3885,6 +4540,9 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
         match out.command {
             GateCommand::Servo(_) => {
                 stats.bump("cmd_servo");
+                if shaped.is_some() {
+                    stats.bump("cmd_servo_shaped");
+                }
                 schedule_servo += 1;
             }
             GateCommand::Teleop(_) => {
@@ -3898,16 +4556,18 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
         if trace {
             let ev: Vec<String> = events.iter().map(event_summary).collect();
             trace_lines.push(format!(
-                "k={tick_no:3} t={t:.4}{} held={} eff={} state={} cmd={} reset={} cand={} \
-                 reqs={:?} approved={:?} teleop={} refused_in={hold_refused} err={} {}{}",
+                "k={tick_no:3} t={t:.4}{} held={} eff={} state={} cmd={}{} reset={} cand={} \
+                 reqs={:?} approved={:?} teleop={} refused_in={hold_refused} \
+                 motion_refused_in={motion_refused} err={} {}{}",
                 if scheduled { "" } else { " EARLY" },
                 oracle.held,
                 oracle.effective,
                 out.state,
                 command_summary(&out.command),
+                if shaped.is_some() { "(shaped)" } else { "" },
                 out.reset_execution,
                 candidate.map_or("-".to_owned(), |c| format!(
-                    "seq{} obs[{:.3},{:.3}]{}",
+                    "seq{} obs[{:.3},{:.3}]{}{}{}",
                     c.newest_sequence,
                     secs(c.oldest_observed_at),
                     secs(c.newest_observed_at),
@@ -3915,6 +4575,15 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
                         ""
                     } else {
                         " other-policy"
+                    },
+                    if target_finite(&c.target) {
+                        ""
+                    } else {
+                        " non-finite"
+                    },
+                    match &shaped {
+                        Some(s) if !target_finite(s) => " shaped-non-finite",
+                        _ => "",
                     }
                 )),
                 requests.iter().map(Request::name).collect::<Vec<_>>(),
@@ -3966,12 +4635,39 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
                 inflight = None;
             }
         }
-        // The robot takes the command (or refuses the hold) and the approved arm commands.
+        // The console's blend bookkeeping.
+        if shaping {
+            if out.reset_execution {
+                ramp = None;
+                ramp_pending = true;
+                gap = false;
+            }
+            if out.state != GateState::Running {
+                last_servo = None;
+                gap = false;
+            }
+            if !out.state.policy_engaged() {
+                ramp = None;
+            }
+            if let GateCommand::Servo(target) = out.command {
+                last_servo = Some(target);
+            }
+        }
+        // The robot takes the command (or refuses it) and the approved arm commands.
         let refuse = in_any(&faults.refuse_holds, t);
-        hold_refused = !robot.apply(&out.command, refuse);
+        let moving = matches!(out.command, GateCommand::Servo(_) | GateCommand::Teleop(_));
+        let refuse_motion = moving
+            && (in_any(&faults.refuse_motion, t)
+                || (faults.p_refuse_motion > 0.0 && world.chance(faults.p_refuse_motion)));
+        let accepted = robot.apply(&out.command, refuse, refuse_motion);
+        hold_refused = !accepted && matches!(out.command, GateCommand::Hold(_));
+        motion_refused = !accepted && moving;
         if hold_refused {
             any_refusal = true;
             stats.bump("holds_refused_by_robot");
+        }
+        if motion_refused {
+            stats.bump("motion_refused_by_robot");
         }
         for c in &approved {
             robot.apply_arm_command(c, t, &mut react);
@@ -4109,6 +4805,22 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
             {
                 early_at = Some(early_at.map_or(e, |x: f64| x.min(e)));
             }
+            if urgent_release_wake && out.state == GateState::Running {
+                let woken = heartbeats
+                    .iter()
+                    .filter(|hb| {
+                        hb.samples
+                            .first()
+                            .is_some_and(|(_, s)| configured(s.source))
+                    })
+                    .filter_map(|hb| hb.next_release_arrival(hi))
+                    .map(|a| (a + world.range(0.0002, 0.001)).max(lo))
+                    .fold(f64::INFINITY, f64::min);
+                if woken < hi {
+                    early_at = Some(early_at.map_or(woken, |x: f64| x.min(woken)));
+                    stats.bump("release_wakes");
+                }
+            }
         }
         if example_filter.is_some() {
             last_events = events
@@ -4162,12 +4874,16 @@ fn run_schedule(seed: u64, kind: GateKind, trace: bool) -> Stats {
         println!(
             "trace of seed {seed:#x} ({kind:?}): sources {:?}, mode {mode:?}, step {step_s:.4} s x \
              {chunk_len}, cameras {:?}, teleoperates {teleoperates}, refuse holds {:?}, drift {}, \
-             arm stalls {:?}, identity switch {identity_switch:?}",
+             arm stalls {:?}, identity switch {identity_switch:?}, taped {taped_source:?}, \
+             future releases {p_future_release:.2}, refuse motion {:?} p {:.4}, shaping \
+             {shaping}",
             cfg.deadman_sources,
             cameras,
             faults.refuse_holds,
             faults.drift.is_some(),
-            faults.arm_stalls
+            faults.arm_stalls,
+            faults.refuse_motion,
+            faults.p_refuse_motion
         );
         for l in &trace_lines {
             println!("{l}");
@@ -4408,6 +5124,7 @@ fn randomized_schedules_never_violate_a_safety_rule() {
         "anchor_skew",
         "frame_skew",
         "workspace",
+        "command_refused",
     ] {
         assert!(
             stats.hold_reasons.get(class).copied().unwrap_or(0) > 0,
@@ -4437,6 +5154,14 @@ fn randomized_schedules_never_violate_a_safety_rule() {
         "chk_drift_settled",
         "chk_steady_running_ticks",
         "shutdowns",
+        "chk_motion_refused",
+        "chk_arm_requests_while_held",
+        "chk_resumes",
+        "chk_resume_blocked_unreleased",
+        "chk_future_release_clamped",
+        "chk_shaped_servos",
+        "chk_stop_in_fault",
+        "cmd_servo_shaped",
     ] {
         assert!(stats.count(what) > 0, "{what}: none in any schedule");
     }
@@ -4473,6 +5198,10 @@ fn oracle_catches_broken_gates() {
         GateKind::SilentStop,
         GateKind::AnyPolicy,
         GateKind::Allocating,
+        GateKind::RampHidesDeviation,
+        GateKind::IgnoreMotionRefused,
+        GateKind::TapedPedal,
+        GateKind::FutureReleaseDropped,
     ];
     let mut missed = Vec::new();
     for kind in mutants {
@@ -4490,8 +5219,7 @@ fn oracle_catches_broken_gates() {
             "mutant {:<30} {}caught by {expected:?} in {caught} of {} schedules \
              ({} violations in {} schedules; schedules by rule: {}) [{mutant_s:.1} s]",
             format!("{kind:?}"),
-            kind.defect()
-                .map_or(String::new(), |d| format!("(review defect {d}) ")),
+            kind.defect().map_or(String::new(), |d| format!("({d}) ")),
             stats.schedules,
             stats.total_violations(),
             stats.violating_seeds.len(),
@@ -4511,7 +5239,8 @@ fn oracle_catches_broken_gates() {
 
 /// Prints a tick-by-tick trace of one schedule: `SRT_TRACE_SEED=<index or 0x seed>`, against
 /// `SRT_TRACE_GATE=<mutant name>` (default the real gate). With `SRT_TRACE_FIND=motion` it
-/// traces the first schedule with an uninjected motion fault; with `SRT_TRACE_FIND=<rule>`
+/// traces the first schedule with an uninjected motion fault (`shaped`: on a shaped target);
+/// with `SRT_TRACE_FIND=<rule>`
 /// (`Step`, `HoldRetry`, …) the first one violating that rule.
 #[test]
 #[ignore = "debugging aid"]
@@ -4536,6 +5265,10 @@ fn trace_one_schedule() {
         GateKind::SilentStop,
         GateKind::AnyPolicy,
         GateKind::Allocating,
+        GateKind::RampHidesDeviation,
+        GateKind::IgnoreMotionRefused,
+        GateKind::TapedPedal,
+        GateKind::FutureReleaseDropped,
     ]
     .into_iter()
     .find(|k| format!("{k:?}") == gate)
@@ -4552,6 +5285,7 @@ fn trace_one_schedule() {
             let s = run_schedule(seed_of(base, i), kind, false);
             let hit = match rule {
                 Some(r) => s.violations[r.index()] > 0,
+                None if find == "shaped" => s.count("uninjected_motion_faults_shaped") > 0,
                 None => s.count("uninjected_motion_faults") > 0,
             };
             if hit {
@@ -4661,6 +5395,8 @@ fn future_stamped_deadman_sample_must_not_mask_a_release() {
             teleop: None,
             scheduled: true,
             hold_refused: false,
+            motion_refused: false,
+            shaped: None,
         });
         if matches!(out.command, GateCommand::Servo(_)) && !physically_held {
             servo_while_released.push(format!("{t:.2}"));

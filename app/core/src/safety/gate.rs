@@ -402,7 +402,10 @@ impl SafetyGate {
                 if sample.held {
                     continue;
                 }
-                sample.sampled_at = now;
+                // No earlier than the newest stored sample, so it replaces that one (a tie
+                // is a release).
+                let stored_at = self.deadman_last[i].map_or(now, |(_, at)| at);
+                sample.sampled_at = now.max(stored_at);
             }
             // The operator's own release, after the held sample whose heartbeat was lost.
             if !sample.held

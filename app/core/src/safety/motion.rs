@@ -79,6 +79,11 @@ impl ResumeRamp {
         target: &BimanualTarget,
         config: &SafetyConfig,
     ) -> (BimanualTarget, bool) {
+        if !target.is_finite() {
+            // Passed on untouched for the gate to fault on; the blend's own state stays
+            // finite, so a later good chunk is blended as before.
+            return (*target, false);
+        }
         let started = *self.started_at.get_or_insert(now);
         let alpha = if self.duration_s > 0.0 {
             (now.seconds_since(started) / self.duration_s).clamp(0.0, 1.0)

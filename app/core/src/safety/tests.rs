@@ -1744,3 +1744,45 @@ fn a_taped_down_source_is_noticed_at_arming_and_at_every_resume() {
     f.extra_sources = vec![(DeadmanSource::FootPedal, true)];
     assert_eq!(f.tick().state, GateState::Running);
 }
+
+/// Found by the randomized oracle: a release stamped further ahead than the tolerance must
+/// still beat a "held" stamped less far ahead (both from one input thread whose clock runs
+/// ahead of the loop's).
+#[test]
+fn a_far_future_release_beats_a_near_future_press() {
+    let mut f = Fixture::running(SafetyConfig::default());
+    f.deadman = None;
+    let now = f.now().add_secs_f64(TICK_S);
+    f.clock.set(now);
+    f.robot.received_at = now;
+    f.robot.arms.psm1.measured_at = now;
+    f.robot.arms.psm2.measured_at = now;
+    for fr in &mut f.frames {
+        fr.1 = now;
+    }
+    let held = DeadmanSample {
+        source: DeadmanSource::Keyboard,
+        held: true,
+        sampled_at: now.add_secs_f64(0.0015),
+    };
+    let released = DeadmanSample {
+        held: false,
+        sampled_at: now.add_secs_f64(0.003),
+        ..held
+    };
+    let out = f.gate.tick(&TickInput {
+        now,
+        robot: Some(&f.robot),
+        deadman: &[held, released],
+        camera_frames: &f.frames,
+        candidate: None,
+        policy_error: None,
+        requests: &[],
+        teleop: None,
+        scheduled: true,
+        hold_refused: false,
+        motion_refused: false,
+        shaped: None,
+    });
+    assert!(is_hold(&out), "{out:?}");
+}
