@@ -21,7 +21,7 @@ use srt_core::camera::CameraId;
 use srt_core::execution::{
     ChunkExecutor, ExecutedTarget, ExecutionError, ExecutionMode, TimedChunk,
 };
-use srt_core::frames::{ArmId, ArmTarget, BimanualTarget};
+use srt_core::frames::{ArmId, BimanualTarget};
 use srt_core::safety::{
     DeadmanSample, DeadmanSource, GateCommand, GateSnapshot, GateState, Request, ResumeRamp,
     SafetyConfig, SafetyEvent, SafetyGate, TickInput,
@@ -377,13 +377,6 @@ fn validate(config: &ControlConfig) -> Result<(), ControlConfigError> {
     Ok(())
 }
 
-fn measured_target(robot: &RobotState) -> BimanualTarget {
-    robot
-        .arms
-        .as_ref()
-        .map(|_, a| ArmTarget::new(a.measured_camera_from_tool, a.measured_jaw_rad))
-}
-
 impl ControlLoop {
     /// A loop over `backend`; events go to `events` (the session log), dropped if it is full.
     pub fn new(
@@ -687,7 +680,7 @@ impl ControlLoop {
                 self.ramp = self
                     .robot
                     .as_ref()
-                    .map(|r| ResumeRamp::new(measured_target(r), self.config.resume_ramp_s));
+                    .map(|r| ResumeRamp::new(r.measured_targets(), self.config.resume_ramp_s));
             } else if self.gap
                 && let Some((last, _)) = self.last_servo
             {
@@ -1011,6 +1004,7 @@ mod tests {
     use crate::bus::lock;
     use srt_core::backend::{ArmState, BackendError};
     use srt_core::execution::PolicyId;
+    use srt_core::frames::ArmTarget;
     use srt_core::frames::{Bimanual, Pose};
     use srt_core::representation::ActionRepresentation;
     use srt_core::safety::{DeadmanSource, PolicyInfo};
@@ -1093,6 +1087,24 @@ mod tests {
             lock(&self.sent).push(command);
             Ok(())
         }
+    }
+
+    /// The real control thread over `fake`, once it has run `ticks` ticks.
+    fn spawn_ticking(
+        fake: &Fake,
+        config: ControlConfig,
+        ticks: u64,
+    ) -> (ControlThread, ControlHandles, Receiver<SafetyEvent>) {
+        let (tx, rx) = mpsc::sync_channel(1000);
+        let (control, handles) = ControlLoop::new(Box::new(fake.clone()), config, tx).unwrap();
+        let clock: Arc<dyn Clock> = Arc::new(srt_core::time::MonotonicClock::new());
+        let thread = spawn(control, clock).unwrap();
+        let start = std::time::Instant::now();
+        while handles.snapshot().stats.ticks < ticks {
+            assert!(start.elapsed().as_secs() < 10, "the loop does not tick");
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        (thread, handles, rx)
     }
 
     struct Rig {
@@ -1395,19 +1407,11 @@ mod tests {
 
         // The thread: stopping it (or dropping it) holds.
         let fake = Fake::default();
-        let (tx, _rx) = mpsc::sync_channel(1000);
         let config = ControlConfig {
             realtime: false,
             ..ControlConfig::default()
         };
-        let (control, handles) = ControlLoop::new(Box::new(fake.clone()), config, tx).unwrap();
-        let clock: Arc<dyn Clock> = Arc::new(srt_core::time::MonotonicClock::new());
-        let mut thread = spawn(control, clock).unwrap();
-        let start = std::time::Instant::now();
-        while handles.snapshot().stats.ticks < 3 {
-            assert!(start.elapsed().as_secs() < 10, "the loop does not tick");
-            std::thread::sleep(Duration::from_millis(2));
-        }
+        let (mut thread, _handles, _events) = spawn_ticking(&fake, config, 3);
         thread.stop();
         let last: Vec<ArmCommand> = lock(&fake.sent)
             .iter()
@@ -1599,17 +1603,8 @@ mod tests {
 
     #[test]
     fn the_thread_reports_whether_it_got_real_time_priority() {
-        let fake = Fake::default();
-        let (tx, _rx) = mpsc::sync_channel(1000);
-        let (control, handles) =
-            ControlLoop::new(Box::new(fake), ControlConfig::default(), tx).unwrap();
-        let clock: Arc<dyn Clock> = Arc::new(srt_core::time::MonotonicClock::new());
-        let mut thread = spawn(control, clock).unwrap();
-        let start = std::time::Instant::now();
-        while handles.snapshot().stats.ticks < 5 {
-            assert!(start.elapsed().as_secs() < 10, "the loop does not tick");
-            std::thread::sleep(Duration::from_millis(5));
-        }
+        let (mut thread, handles, _events) =
+            spawn_ticking(&Fake::default(), ControlConfig::default(), 5);
         thread.stop();
         match &handles.snapshot().stats.realtime {
             Ok(()) => {}

@@ -8,7 +8,7 @@
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::frames::{ArmId, Bimanual, Pose};
+use crate::frames::{ArmId, ArmTarget, Bimanual, BimanualTarget, Pose};
 use crate::time::Timestamp;
 
 /// CRTK operating state of one arm.
@@ -94,6 +94,13 @@ impl RobotState {
     /// Both arms' measured poses: the anchor for decoding relative chunks.
     pub fn measured_poses(&self) -> Bimanual<Pose> {
         self.arms.as_ref().map(|_, a| a.measured_camera_from_tool)
+    }
+
+    /// Both arms' measured poses and jaws, as targets (a hold's pose, a blend's start).
+    pub fn measured_targets(&self) -> BimanualTarget {
+        self.arms
+            .as_ref()
+            .map(|_, a| ArmTarget::new(a.measured_camera_from_tool, a.measured_jaw_rad))
     }
 }
 

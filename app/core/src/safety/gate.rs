@@ -553,12 +553,9 @@ impl SafetyGate {
     }
 
     fn measured_target(robot: Option<&RobotState>) -> Option<BimanualTarget> {
-        let robot = robot?;
-        let t = robot
-            .arms
-            .as_ref()
-            .map(|_, a| ArmTarget::new(a.measured_camera_from_tool, a.measured_jaw_rad));
-        t.is_finite().then_some(t)
+        robot
+            .map(RobotState::measured_targets)
+            .filter(BimanualTarget::is_finite)
     }
 
     fn hold_command(&self, input: &TickInput<'_>) -> GateCommand {

@@ -191,6 +191,34 @@ impl Fixture {
         out
     }
 
+    /// Moves the clock to `now`, with the robot and cameras fresh then, and ticks with
+    /// exactly these deadman samples (any stamps) and no candidate.
+    fn tick_samples(&mut self, now: Timestamp, deadman: &[DeadmanSample]) -> TickOutput {
+        self.clock.set(now);
+        self.robot.received_at = now;
+        self.robot.arms.psm1.measured_at = now;
+        self.robot.arms.psm2.measured_at = now;
+        for fr in &mut self.frames {
+            fr.1 = now;
+        }
+        let out = self.gate.tick(&TickInput {
+            now,
+            robot: Some(&self.robot),
+            deadman,
+            camera_frames: &self.frames,
+            candidate: None,
+            policy_error: None,
+            requests: &[],
+            teleop: None,
+            scheduled: true,
+            hold_refused: false,
+            motion_refused: false,
+            shaped: None,
+        });
+        self.events.extend(self.gate.drain_events());
+        out
+    }
+
     fn ticks(&mut self, n: usize) -> Vec<TickOutput> {
         (0..n).map(|_| self.tick()).collect()
     }
@@ -1266,96 +1294,38 @@ fn only_a_release_after_the_lost_heartbeat_re_enables_the_source() {
     let last_held = f.now();
     f.deadman = None;
     f.ticks(15);
-    f.deadman = Some(true);
     // A release sampled before the last held sample (out of order): does not count.
-    f.extra_sources = vec![];
     let now = f.now().add_secs_f64(TICK_S);
-    f.clock.set(now);
     let late_old_release = DeadmanSample {
         source: DeadmanSource::Keyboard,
         held: false,
         sampled_at: last_held.add_secs_f64(-0.005),
     };
     let held_now = DeadmanSample {
-        source: DeadmanSource::Keyboard,
         held: true,
         sampled_at: now,
+        ..late_old_release
     };
-    f.robot.received_at = now;
-    f.robot.arms.psm1.measured_at = now;
-    f.robot.arms.psm2.measured_at = now;
-    for fr in &mut f.frames {
-        fr.1 = now;
-    }
-    let out = f.gate.tick(&TickInput {
-        now,
-        robot: Some(&f.robot),
-        deadman: &[late_old_release, held_now],
-        camera_frames: &f.frames,
-        candidate: None,
-        policy_error: None,
-        requests: &[],
-        teleop: None,
-        scheduled: true,
-        hold_refused: false,
-        motion_refused: false,
-        shaped: None,
-    });
+    let out = f.tick_samples(now, &[late_old_release, held_now]);
     assert_eq!(out.state, GateState::Holding);
     // A release delivered late but sampled after the lost heartbeat counts: then a press
     // resumes.
     let now = now.add_secs_f64(TICK_S);
-    f.clock.set(now);
     let late_release = DeadmanSample {
-        source: DeadmanSource::Keyboard,
-        held: false,
         sampled_at: now.add_secs_f64(-0.004),
+        ..late_old_release
     };
-    let held_now = DeadmanSample {
-        held: true,
-        sampled_at: now,
-        ..late_release
-    };
-    f.robot.received_at = now;
-    f.robot.arms.psm1.measured_at = now;
-    f.robot.arms.psm2.measured_at = now;
-    for fr in &mut f.frames {
-        fr.1 = now;
-    }
-    let input = TickInput {
-        now,
-        robot: Some(&f.robot),
-        deadman: &[late_release],
-        camera_frames: &f.frames,
-        candidate: None,
-        policy_error: None,
-        requests: &[],
-        teleop: None,
-        scheduled: true,
-        hold_refused: false,
-        motion_refused: false,
-        shaped: None,
-    };
-    assert_eq!(f.gate.tick(&input).state, GateState::Holding);
+    assert_eq!(
+        f.tick_samples(now, &[late_release]).state,
+        GateState::Holding
+    );
     assert!(f.gate.snapshot(now).awaiting_release.is_empty());
     let now = now.add_secs_f64(TICK_S);
-    let mut robot = f.robot.clone();
-    robot.received_at = now;
-    robot.arms.psm1.measured_at = now;
-    robot.arms.psm2.measured_at = now;
-    let frames: Vec<_> = f.frames.iter().map(|(c, _)| (*c, now)).collect();
     let held_now = DeadmanSample {
         sampled_at: now,
         ..held_now
     };
-    let out = f.gate.tick(&TickInput {
-        now,
-        robot: Some(&robot),
-        camera_frames: &frames,
-        deadman: &[held_now],
-        ..input
-    });
-    assert_eq!(out.state, GateState::Running);
+    assert_eq!(f.tick_samples(now, &[held_now]).state, GateState::Running);
 }
 
 /// Defect 6: in Fault only acknowledge and stop are accepted; every refusal is logged.
@@ -1751,15 +1721,7 @@ fn a_taped_down_source_is_noticed_at_arming_and_at_every_resume() {
 #[test]
 fn a_far_future_release_beats_a_near_future_press() {
     let mut f = Fixture::running(SafetyConfig::default());
-    f.deadman = None;
     let now = f.now().add_secs_f64(TICK_S);
-    f.clock.set(now);
-    f.robot.received_at = now;
-    f.robot.arms.psm1.measured_at = now;
-    f.robot.arms.psm2.measured_at = now;
-    for fr in &mut f.frames {
-        fr.1 = now;
-    }
     let held = DeadmanSample {
         source: DeadmanSource::Keyboard,
         held: true,
@@ -1770,19 +1732,6 @@ fn a_far_future_release_beats_a_near_future_press() {
         sampled_at: now.add_secs_f64(0.003),
         ..held
     };
-    let out = f.gate.tick(&TickInput {
-        now,
-        robot: Some(&f.robot),
-        deadman: &[held, released],
-        camera_frames: &f.frames,
-        candidate: None,
-        policy_error: None,
-        requests: &[],
-        teleop: None,
-        scheduled: true,
-        hold_refused: false,
-        motion_refused: false,
-        shaped: None,
-    });
+    let out = f.tick_samples(now, &[held, released]);
     assert!(is_hold(&out), "{out:?}");
 }
