@@ -2,7 +2,15 @@
 //! cannot silently break:
 //! - `srt-core` depends on no GUI, ONNX or ROS crate (not even transitively) and on no other
 //!   workspace crate;
-//! - widgets depend on egui and core only: no rendering backend, ONNX, ROS or app crate.
+//! - widgets depend on egui and core only: no rendering backend, ONNX, ROS or app crate;
+//! - the runtime (`srt-runtime`) depends on no GUI, no simulator and no particular backend
+//!   (no ROS or DDS crate: backends come from a factory), and on core and the policy
+//!   runtime only;
+//! - the screen (`srt-screen`) depends on no simulator and no backend, only on core, the
+//!   runtime, the policy runtime and widgets;
+//! - the policy runtime (`srt-policy`) depends on core only: not on the console, the
+//!   runtime or any GUI;
+//! - only the binary's crate (`srt-console`) wires the simulator in.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use std::collections::{BTreeMap, BTreeSet};
@@ -35,6 +43,22 @@ const BACKENDS: &[&str] = &[
     "rclrs",
     "cyclonedds",
 ];
+
+/// The simulator's own engines (rendering, physics): only the binary may pull them in.
+const SIMULATOR: &[&str] = &["rapier", "parry", "wgpu", "naga"];
+
+/// ROS and DDS: only a dVRK backend crate may pull them in.
+const ROS: &[&str] = &[
+    "ros2",
+    "rustdds",
+    "roslibrust",
+    "r2r",
+    "rclrs",
+    "cyclonedds",
+];
+
+/// GUI shells and windowing.
+const WINDOWING: &[&str] = &["eframe", "winit", "glow", "glutin"];
 
 /// What the core may not pull in: no GUI, no ONNX, no ROS.
 fn core_forbidden() -> Vec<&'static str> {
@@ -186,9 +210,36 @@ fn every_crate_with_a_rule_keeps_it() {
     // (crate, forbidden prefixes, workspace crates it may use). Crates that do not exist
     // yet are skipped; the core always exists, so at least one rule always applies.
     let core = core_forbidden();
+    let runtime: Vec<&str> = EGUI
+        .iter()
+        .chain(WINDOWING)
+        .chain(SIMULATOR)
+        .chain(ROS)
+        .copied()
+        .collect();
+    let screen: Vec<&str> = WINDOWING
+        .iter()
+        .chain(SIMULATOR)
+        .chain(ROS)
+        .copied()
+        .collect();
+    let policy: Vec<&str> = EGUI
+        .iter()
+        .chain(WINDOWING)
+        .chain(SIMULATOR)
+        .chain(ROS)
+        .copied()
+        .collect();
     let rules: &[(&str, &[&str], &[&str])] = &[
         ("srt-core", &core, &[]),
         ("srt-widgets", BACKENDS, &["srt-core"]),
+        ("srt-runtime", &runtime, &["srt-core", "srt-policy"]),
+        (
+            "srt-screen",
+            &screen,
+            &["srt-core", "srt-runtime", "srt-policy", "srt-widgets"],
+        ),
+        ("srt-policy", &policy, &["srt-core"]),
     ];
     let graph = Graph::from_metadata(&metadata());
     let mut applied = 0;
@@ -199,10 +250,45 @@ fn every_crate_with_a_rule_keeps_it() {
             violations.extend(graph.violations(name, forbidden, internal));
         }
     }
-    assert!(
-        applied >= 1,
-        "no rule applied: is srt-core still a workspace member?"
+    assert_eq!(
+        applied,
+        rules.len(),
+        "a crate with a rule is no longer a workspace member: rename the rule with it"
     );
+    assert!(violations.is_empty(), "{}", violations.join("\n"));
+}
+
+#[test]
+fn only_the_binary_wires_the_simulator_in() {
+    let graph = Graph::from_metadata(&metadata());
+    let sim = graph
+        .id_of("srt-sim")
+        .expect("srt-sim is a workspace member")
+        .clone();
+    // The simulator's own crates reach it by being it or under it.
+    let allowed = [
+        "srt-console",
+        "srt-sim",
+        "srt-render",
+        "srt-xpbd",
+        "srt-tests",
+    ];
+    let mut users = vec![];
+    let mut violations = vec![];
+    for id in &graph.workspace {
+        let name = &graph.names[id];
+        if let Some(path) = graph.reachable(id).get(&sim) {
+            users.push(name.clone());
+            if !allowed.contains(&name.as_str()) {
+                violations.push(format!(
+                    "{name} must not depend on the simulator: {}",
+                    path.join(" → ")
+                ));
+            }
+        }
+    }
+    // The walk must see the binary's real edge, or the check proves nothing.
+    assert!(users.contains(&"srt-console".to_owned()), "{users:?}");
     assert!(violations.is_empty(), "{}", violations.join("\n"));
 }
 

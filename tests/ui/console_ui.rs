@@ -17,13 +17,13 @@ use std::time::{Duration, Instant};
 use egui::Key;
 use egui_kittest::Harness;
 use egui_kittest::kittest::Queryable;
-use srt_console::config::ConsoleConfig;
-use srt_console::control::{ControlSnapshot, SentCommand};
-use srt_console::gui::ConsoleApp;
 use srt_core::frames::{ArmId, translation_distance_m};
 use srt_core::safety::GateState;
 use srt_core::time::{Clock, MonotonicClock};
-use srt_sim::tasks::Task;
+use srt_runtime::config::ConsoleConfig;
+use srt_runtime::factory::TaskId;
+use srt_runtime::messages::{ControlSnapshot, SentCommand};
+use srt_screen::ConsoleApp;
 use srt_widgets::StateBanner;
 
 /// The two flows run one at a time: each runs a real-time simulator, renderer and control
@@ -90,7 +90,7 @@ fn operator_flow_arm_run_hold_resume_fault_acknowledge() {
         .lock()
         .unwrap_or_else(std::sync::PoisonError::into_inner);
     let mut config = ConsoleConfig::default();
-    config.console.task = Task::TissueLift;
+    config.console.task = TaskId::from("tissue_lift");
     config.cameras.scale = 0.25;
     config.deadman.sources = vec![srt_core::safety::DeadmanSource::Keyboard];
     let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
@@ -99,7 +99,14 @@ fn operator_flow_arm_run_hold_resume_fault_acknowledge() {
         .tempdir()
         .unwrap();
     let log_dir = log_tmp.path().to_path_buf();
-    let app = ConsoleApp::launch(config, clock, Some(&log_dir), &[]).unwrap();
+    let app = ConsoleApp::launch(
+        config,
+        clock,
+        Arc::new(srt_console::sim::SimFactory),
+        Some(&log_dir),
+        &[],
+    )
+    .unwrap();
     let log_path = app.log().path().unwrap().to_path_buf();
     let mut harness = Harness::builder()
         .with_size(egui::vec2(1600.0, 1000.0))
@@ -342,11 +349,18 @@ fn bundles_rejections_teleoperation_and_task_switch() {
     std::fs::write(broken_bundle.join("manifest.toml"), manifest).unwrap();
 
     let mut config = ConsoleConfig::default();
-    config.console.task = Task::TissueLift;
+    config.console.task = TaskId::from("tissue_lift");
     config.cameras.scale = 0.25;
     config.policies.dirs = vec![root.join("policies/bundles")];
     let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
-    let app = ConsoleApp::launch(config, clock, None, &[]).unwrap();
+    let app = ConsoleApp::launch(
+        config,
+        clock,
+        Arc::new(srt_console::sim::SimFactory),
+        None,
+        &[],
+    )
+    .unwrap();
     let mut harness = Harness::builder()
         .with_size(egui::vec2(1600.0, 1000.0))
         .build_ui_state(|ui, app: &mut ConsoleApp| app.ui(ui), app);
@@ -489,7 +503,8 @@ fn bundles_rejections_teleoperation_and_task_switch() {
         .inference
         .status()
         .rejected
-        .unwrap();
+        .unwrap()
+        .1;
     assert!(
         reason.contains("polar") && reason.contains("manifest.toml"),
         "{reason}"
@@ -515,7 +530,7 @@ fn bundles_rejections_teleoperation_and_task_switch() {
     step_until(&mut harness, "the knot scene", 60.0, |h| {
         h.state()
             .pipeline()
-            .is_some_and(|p| p.task == Task::KnotTying)
+            .is_some_and(|p| p.task.as_str() == "knot_tying")
             && shows_state(h, GateState::Idle)
     });
 }

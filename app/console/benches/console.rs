@@ -17,12 +17,6 @@ use egui_kittest::kittest::Queryable;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use srt_console::config::ConsoleConfig;
-use srt_console::control::{
-    self, ControlConfig, ControlHandles, ControlLoop, ControlMessage, ControlSnapshot,
-};
-use srt_console::gui::ConsoleApp;
-use srt_console::pipeline::Pipeline;
 use srt_core::backend::{
     ArmCommand, ArmState, BackendError, RobotBackend, RobotCommand, RobotState,
 };
@@ -32,7 +26,12 @@ use srt_core::frames::{ArmTarget, Bimanual, BimanualTarget, Pose};
 use srt_core::representation::ActionRepresentation;
 use srt_core::safety::{DeadmanSample, DeadmanSource, GateState, PolicyInfo, Request};
 use srt_core::time::{Clock, MonotonicClock, Timestamp};
-use srt_sim::tasks::Task;
+use srt_runtime::config::ConsoleConfig;
+use srt_runtime::control::{self, ControlConfig, ControlHandles, ControlLoop};
+use srt_runtime::factory::TaskId;
+use srt_runtime::messages::{ControlMessage, ControlSnapshot};
+use srt_runtime::pipeline::Pipeline;
+use srt_screen::ConsoleApp;
 
 const PERIOD_MS: f64 = 10.0;
 
@@ -423,12 +422,19 @@ impl Drop for Pedal {
 /// A console on the simulator, armed through the GUI and Running on the pedal.
 fn running_console(scale: f64, realtime: bool) -> (Harness<'static, ConsoleApp>, Pedal) {
     let mut config = ConsoleConfig::default();
-    config.console.task = Task::TissueLift;
+    config.console.task = TaskId::from("tissue_lift");
     config.cameras.scale = scale;
     config.control.realtime = realtime;
     config.deadman.sources = vec![DeadmanSource::FootPedal];
     let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
-    let app = ConsoleApp::launch(config, clock, None, &[]).expect("session log");
+    let app = ConsoleApp::launch(
+        config,
+        clock,
+        Arc::new(srt_console::sim::SimFactory),
+        None,
+        &[],
+    )
+    .expect("session log");
     let mut harness = Harness::builder()
         .with_size(egui::vec2(1600.0, 1000.0))
         .build_ui_state(|ui, app: &mut ConsoleApp| app.ui(ui), app);

@@ -1,97 +1,55 @@
 //! `srt-console`: the operator console for supervised surgical autonomy on the dVRK.
 //!
-//! With no subcommand it opens the console on the built-in simulator (`--headless` runs the
-//! same pipeline without a window); subcommands run the console's headless tools.
+//! A thin shell: each subcommand lives in a file of its own under `cmd/`, built on the
+//! runtime (`srt-runtime`) and the screen (`srt-screen`); this crate's library wires in the
+//! backends it is built with (the simulator).
 
 use std::process::ExitCode;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::{Parser, Subcommand};
-use srt_sim::dvrk_data::{DvrkData, default_data_dir};
-use srt_sim::error_model::ErrorPreset;
-use srt_sim::model::RobotModel;
-use srt_sim::repeatability::{self, RepeatabilityConfig};
 
-mod console_cmd;
-mod render_cmd;
+mod cmd;
 
 /// SRT Console: record, label, and run imitation-learning policies on the dVRK under
-/// supervision. With no subcommand, opens the console on the built-in simulator.
+/// supervision. With no subcommand, opens the console (on the built-in simulator by
+/// default).
 #[derive(Debug, Parser)]
 #[command(name = "srt-console", version, about)]
 struct Cli {
-    /// What to run (default: the console).
+    /// What to run (default: the console's window).
     #[command(subcommand)]
     command: Option<Command>,
     /// The console's options.
     #[command(flatten)]
-    console: console_cmd::ConsoleArgs,
+    console: cmd::options::ConsoleArgs,
 }
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Opens the console's window (the default).
+    Run(cmd::options::ConsoleArgs),
+    /// Runs the console without a window: loads the policy, arms it, holds a simulated
+    /// deadman, and prints a report (JSON).
+    Headless(cmd::options::ConsoleArgs),
     /// Renders each task's scene from each of the four cameras to PNG files (what a policy
     /// sees), e.g. into `screenshots/sim/`.
-    Render(render_cmd::RenderArgs),
+    Render(cmd::render::RenderArgs),
     /// The paper's repeatability experiment (Table 1) on the simulated dVRK: record an
     /// infinity sign in the reference set-up, move the set-up joints, replay it in each
     /// action representation, and print the tracking RMSE of the true tool tips (mm).
-    Repeatability {
-        /// Print the report as JSON instead of a table.
-        #[arg(long)]
-        json: bool,
-        /// Joint measurement error preset: ideal, realistic or uncalibrated.
-        #[arg(long, default_value = "realistic")]
-        preset: ErrorPreset,
-        /// Seed of the first simulated robot's errors.
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// How many simulated robots to average over.
-        #[arg(long, default_value_t = 10)]
-        robots: usize,
-        /// Directory with the dVRK's kinematic files (PSM.json, LND.json, ECM.json,
-        /// suj-simulated.json).
-        #[arg(long)]
-        kinematics: Option<std::path::PathBuf>,
-    },
+    Repeatability(cmd::repeatability::RepeatabilityArgs),
 }
 
 fn run(cli: Cli) -> Result<()> {
-    let Some(command) = cli.command else {
-        return console_cmd::run(&cli.console);
-    };
-    match command {
-        Command::Render(args) => render_cmd::run(&args),
-        Command::Repeatability {
-            json,
-            preset,
-            seed,
-            robots,
-            kinematics,
-        } => {
-            let dir = kinematics.unwrap_or_else(default_data_dir);
-            let data = DvrkData::load(&dir)
-                .with_context(|| format!("loading the dVRK kinematics from {}", dir.display()))?;
-            let config = RepeatabilityConfig {
-                preset,
-                seed,
-                robots,
-                ..RepeatabilityConfig::default()
-            };
-            let report = repeatability::run(&RobotModel::from_data(&data), &config)
-                .map_err(anyhow::Error::msg)
-                .context("running the repeatability experiment")?;
-            let text = if json {
-                serde_json::to_string_pretty(&report)?
-            } else {
-                report.table()
-            };
-            #[allow(clippy::print_stdout)] // the command's output
-            {
-                println!("{text}");
-            }
-            Ok(())
-        }
+    match cli.command {
+        None if cli.console.headless => cmd::headless::run(&cli.console),
+        None => cmd::run::run(&cli.console),
+        Some(Command::Run(args)) if args.headless => cmd::headless::run(&args),
+        Some(Command::Run(args)) => cmd::run::run(&args),
+        Some(Command::Headless(args)) => cmd::headless::run(&args),
+        Some(Command::Render(args)) => cmd::render::run(&args),
+        Some(Command::Repeatability(args)) => cmd::repeatability::run(&args),
     }
 }
 

@@ -14,19 +14,23 @@ use srt_core::frames::{ArmId, Bimanual, Pose};
 use srt_core::representation::ActionRepresentation;
 use srt_core::safety::{DeadmanSample, DeadmanSource, GateState, Request};
 use srt_core::time::Timestamp;
-use srt_sim::tasks::Task;
 use srt_widgets::{
     ArmAction, ArmControls, ArmPanel, ArmRequest, CameraFeed, ChunkPath, DeadmanIndicator,
     EventLog, FeedImage, FeedLayers, FeedOverlay, FeedProjection, HoldButton, LatencyStats, Picker,
     PolicyCard, PolicySummary, StateBanner, theme,
 };
 
-use crate::control::{ControlMessage, ControlSnapshot};
-use crate::gamepad::{GamepadConfig, GamepadThread};
-use crate::inference::{DisplayChunk, InferenceStatus, PolicySource};
-use crate::pipeline::{Pipeline, PipelineSettings, find_bundles};
-use crate::session_log::SessionLog;
-use crate::teleop::{Teleop, TeleopInput, TeleopSpeeds};
+use srt_runtime::bus::lock;
+use srt_runtime::control::ControlHandles;
+use srt_runtime::factory::{TaskId, TaskInfo};
+use srt_runtime::gamepad::{GamepadConfig, GamepadThread};
+use srt_runtime::messages::{
+    ControlMessage, ControlSnapshot, DisplayChunk, InferenceStatus, PolicySource,
+};
+use srt_runtime::pipeline::{Pipeline, PipelineSettings};
+use srt_runtime::policy::find_bundles;
+use srt_runtime::session_log::SessionLog;
+use srt_runtime::teleop::{Teleop, TeleopInput, TeleopSpeeds};
 
 /// One entry of the policy picker.
 #[derive(Debug, Clone, PartialEq)]
@@ -59,8 +63,10 @@ pub struct ConsoleApp {
     log: SessionLog,
     pipeline: Option<Pipeline>,
     switching: Option<Receiver<Result<Pipeline, String>>>,
+    /// The tasks the backend offers.
+    tasks: Vec<TaskInfo>,
     startup_error: Option<String>,
-    task: Task,
+    task: TaskId,
     representation: ActionRepresentation,
     policies: Vec<PolicyEntry>,
     /// The directory typed into "Open bundles", and what adding it found.
@@ -86,12 +92,10 @@ pub struct ConsoleApp {
     /// The gamepad (deadman source and teleoperation input), or why there is none.
     gamepad: Result<GamepadThread, String>,
     /// Where the gamepad's deadman samples go: the current pipeline's control loop.
-    gamepad_sink: Arc<std::sync::Mutex<Option<crate::control::ControlHandles>>>,
+    gamepad_sink: Arc<std::sync::Mutex<Option<ControlHandles>>>,
     /// Frames older than this show as stale (the gate's freshness limit), seconds.
     stale_after_s: f64,
 }
-
-const TASKS: [Task; 3] = Task::ALL;
 
 impl ConsoleApp {
     /// A console over `pipeline` (already started for `task`), logging to `log`.
@@ -99,21 +103,25 @@ impl ConsoleApp {
         settings: PipelineSettings,
         log: SessionLog,
         pipeline: Result<Pipeline, String>,
-        task: Task,
+        task: TaskId,
         extra_policy_dirs: &[PathBuf],
     ) -> ConsoleApp {
         let mut dirs = settings.config.policies.dirs.clone();
         dirs.extend(extra_policy_dirs.iter().cloned());
-        let mut policies = vec![PolicyEntry {
-            label: "Scripted expert (simulator)".to_owned(),
-            source: PolicyEntrySource::Scripted,
-        }];
+        let mut policies = Vec::new();
+        if let Some(expert) = pipeline.as_ref().ok().and_then(|p| p.expert.as_ref()) {
+            policies.push(PolicyEntry {
+                label: expert.label(),
+                source: PolicyEntrySource::Scripted,
+            });
+        }
         policies.extend(find_bundles(&dirs).into_iter().map(bundle_entry));
+        let tasks = settings.factory.tasks();
         let (pipeline, startup_error) = match pipeline {
             Ok(p) => (Some(p), None),
             Err(e) => (None, Some(e)),
         };
-        log.note(format!("console started on task {}", task.id()));
+        log.note(format!("console started on task {task}"));
         let settings_stale_after_s = settings.config.safety_config().max_frame_age_s;
         let gamepad_sink = Arc::new(std::sync::Mutex::new(
             pipeline.as_ref().map(|p| p.control.clone()),
@@ -129,6 +137,7 @@ impl ConsoleApp {
             log,
             pipeline,
             switching: None,
+            tasks,
             startup_error,
             task,
             policies,
@@ -157,19 +166,21 @@ impl ConsoleApp {
     /// simulator pipeline for `config.console.task`, and the screen over them. A pipeline that
     /// fails to start is shown on the screen, not returned.
     pub fn launch(
-        config: crate::config::ConsoleConfig,
+        config: srt_runtime::config::ConsoleConfig,
         clock: Arc<dyn srt_core::time::Clock>,
+        factory: Arc<dyn srt_runtime::factory::BackendFactory>,
         log_dir: Option<&std::path::Path>,
         extra_policy_dirs: &[PathBuf],
-    ) -> Result<ConsoleApp, crate::session_log::LogError> {
+    ) -> Result<ConsoleApp, srt_runtime::session_log::LogError> {
         let log = SessionLog::start(log_dir, Arc::clone(&clock))?;
-        let task = config.console.task;
+        let task = config.console.task.clone();
         let settings = PipelineSettings {
             config,
             clock,
             events: log.event_sender(),
+            factory,
         };
-        let pipeline = Pipeline::start_simulator(&settings, task).map_err(|e| e.to_string());
+        let pipeline = Pipeline::start(&settings, &task).map_err(|e| e.to_string());
         Ok(ConsoleApp::new(
             settings,
             log,
@@ -268,19 +279,22 @@ impl ConsoleApp {
         }
     }
 
-    fn switch_task(&mut self, task: Task) {
+    fn switch_task(&mut self, task: TaskId) {
         if self.switching.is_some() || task == self.task {
             return;
         }
-        self.log.note(format!("switching task to {}", task.id()));
+        self.log.note(format!("switching task to {task}"));
         let (tx, rx) = mpsc::sync_channel(1);
         let settings = self.settings.clone();
         // Building a scene takes a moment; the old pipeline keeps running meanwhile.
         let spawned = std::thread::Builder::new()
             .name("srt-task-switch".to_owned())
-            .spawn(move || {
-                let result = Pipeline::start_simulator(&settings, task).map_err(|e| format!("{e}"));
-                let _ = tx.send(result);
+            .spawn({
+                let task = task.clone();
+                move || {
+                    let result = Pipeline::start(&settings, &task).map_err(|e| format!("{e}"));
+                    let _ = tx.send(result);
+                }
             });
         match spawned {
             Ok(_) => {
@@ -301,20 +315,22 @@ impl ConsoleApp {
                 if !task_switch_allowed(state) {
                     self.log.note(format!(
                         "task switch to {} cancelled: the console is {state}",
-                        pipeline.task.id()
+                        pipeline.task
                     ));
-                    self.task = self.pipeline.as_ref().map_or(self.task, |p| p.task);
+                    if let Some(p) = &self.pipeline {
+                        self.task = p.task.clone();
+                    }
                     let _ = std::thread::Builder::new()
                         .name("srt-pipeline-drop".to_owned())
                         .spawn(move || drop(pipeline));
                     self.switching = None;
                     return;
                 }
-                *crate::bus::lock(&self.gamepad_sink) = Some(pipeline.control.clone());
+                *lock(&self.gamepad_sink) = Some(pipeline.control.clone());
                 if let Some(old) = self.pipeline.replace(pipeline) {
                     self.log.note(format!(
                         "stopping the {} pipeline (its arms hold)",
-                        old.task.id()
+                        old.task
                     ));
                     // Joining the old threads may take a query's time: not on the GUI thread.
                     let _ = std::thread::Builder::new()
@@ -526,18 +542,26 @@ impl ConsoleApp {
         if acknowledge {
             self.send(ControlMessage::Gate(Request::AcknowledgeFault));
         }
+        let selected = self.selected_source();
         ui.horizontal(|ui| {
             let arm_enabled = if snapshot.gate.state != GateState::Idle {
                 Err(format!(
                     "arming needs Idle; the state is {}",
                     snapshot.gate.state
                 ))
-            } else if let Some(reason) = &status.rejected {
+            } else if let Some((_, reason)) = status
+                .rejected
+                .as_ref()
+                .filter(|(source, _)| *source == selected)
+            {
                 Err(format!("the selected policy was rejected: {reason}"))
             } else if status.loading.is_some() {
                 Err("the policy is still loading".to_owned())
             } else if status.loaded.is_none() {
                 Err("no policy is loaded".to_owned())
+            } else if status.loaded_source.as_ref() != Some(&selected) {
+                // A selection that never loaded: arming must never arm another policy.
+                Err("the selected policy is not the loaded one".to_owned())
             } else {
                 Ok(())
             };
@@ -594,8 +618,12 @@ impl ConsoleApp {
         status: &InferenceStatus,
     ) {
         ui.heading("Setup");
-        let labels: Vec<String> = TASKS.iter().map(|t| t.label().to_owned()).collect();
-        let mut task_index = TASKS.iter().position(|t| *t == self.task).unwrap_or(0);
+        let labels: Vec<String> = self.tasks.iter().map(|t| t.label.clone()).collect();
+        let mut task_index = self
+            .tasks
+            .iter()
+            .position(|t| t.id == self.task)
+            .unwrap_or(0);
         let state = snapshot.map_or(GateState::Disconnected, |s| s.gate.state);
         let lock_task = if !task_switch_allowed(state) {
             Some("the task changes only in Idle: disarm, acknowledge or let go of the clutch")
@@ -607,7 +635,7 @@ impl ConsoleApp {
         Picker::new("Task", &labels, &mut task_index)
             .locked(lock_task)
             .ui(ui);
-        if let Some(task) = TASKS.get(task_index).copied()
+        if let Some(task) = self.tasks.get(task_index).map(|t| t.id.clone())
             && task != self.task
             && task_switch_allowed(state)
         {
@@ -704,13 +732,12 @@ impl ConsoleApp {
                 queries: status.latency.queries,
             });
             PolicyCard::new(&summary).latency(latency).ui(ui);
-            if loaded.task != self.task.id() {
+            if loaded.task != self.task.as_str() {
                 ui.colored_label(
                     theme::WARNING,
                     format!(
                         "trained for {}, but the scene is {}",
-                        loaded.task,
-                        self.task.id()
+                        loaded.task, self.task
                     ),
                 );
             }
@@ -725,12 +752,20 @@ impl ConsoleApp {
                 };
                 ui.colored_label(colour, format!("{verdict}: {}", report.detail));
             }
-        } else if let Some(reason) = &status.rejected {
+        }
+        if let Some((source, reason)) = &status.rejected {
+            let still = status.loaded.as_ref().map_or_else(String::new, |d| {
+                format!("\n`{}` is still loaded", d.info.name)
+            });
             ui.colored_label(
                 theme::ERROR,
-                format!("Rejected, cannot be armed:\n{reason}"),
+                format!(
+                    "Rejected, cannot be armed: {}\n{reason}{still}",
+                    source.label()
+                ),
             );
-        } else if let Some(what) = &status.loading {
+        }
+        if let Some(what) = &status.loading {
             ui.label(format!("Loading {what}…"));
         }
         if let Some(why) = &status.waiting_for {
@@ -847,7 +882,7 @@ impl ConsoleApp {
         // Drawn under the log's lock (no copy of thousands of events per frame); only the
         // log writer waits on it, never the control loop.
         let recent = self.log.recent();
-        let mut recent = crate::bus::lock(&recent);
+        let mut recent = lock(&recent);
         EventLog::new(recent.events.make_contiguous())
             .filter(&mut self.event_filter)
             .ui(ui);
@@ -956,14 +991,14 @@ fn bundle_entry(dir: PathBuf) -> PolicyEntry {
 /// Starts the gamepad thread; its deadman samples go to whichever pipeline is current.
 fn start_gamepad(
     settings: &PipelineSettings,
-    sink: &Arc<std::sync::Mutex<Option<crate::control::ControlHandles>>>,
+    sink: &Arc<std::sync::Mutex<Option<ControlHandles>>>,
 ) -> Result<GamepadThread, String> {
     let config = GamepadConfig::with_button_name(&settings.config.deadman.gamepad_button)
         .map_err(|e| e.to_string())?;
     let sink = Arc::clone(sink);
     GamepadThread::spawn(
         move |sample| {
-            if let Some(handles) = crate::bus::lock(&sink).as_ref() {
+            if let Some(handles) = lock(&sink).as_ref() {
                 // A full queue drops one heartbeat; the next follows within a poll period.
                 let _ = handles.send(ControlMessage::Deadman(sample));
             }
@@ -979,12 +1014,6 @@ fn capitalised(text: &str) -> String {
     chars.next().map_or_else(String::new, |first| {
         first.to_uppercase().chain(chars).collect()
     })
-}
-
-impl eframe::App for ConsoleApp {
-    fn ui(&mut self, ui: &mut Ui, _frame: &mut eframe::Frame) {
-        ConsoleApp::ui(self, ui);
-    }
 }
 
 /// Tasks change only where nothing moves: Idle, or no robot at all.

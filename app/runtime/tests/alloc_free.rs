@@ -14,7 +14,6 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 
-use srt_console::control::{ControlConfig, ControlLoop, ControlMessage};
 use srt_core::backend::{
     ArmCommand, ArmState, BackendError, RobotBackend, RobotCommand, RobotState,
 };
@@ -24,6 +23,8 @@ use srt_core::frames::{ArmTarget, Bimanual, BimanualTarget, Pose};
 use srt_core::representation::ActionRepresentation;
 use srt_core::safety::{DeadmanSample, DeadmanSource, GateState, PolicyInfo, Request};
 use srt_core::time::Timestamp;
+use srt_runtime::control::{ControlConfig, ControlLoop};
+use srt_runtime::messages::ControlMessage;
 
 struct Counting;
 

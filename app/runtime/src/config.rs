@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use srt_core::representation::ActionRepresentation;
 use srt_core::safety::{DeadmanSource, SafetyConfig};
-use srt_sim::tasks::Task;
+
+use crate::factory::{BackendKind, TaskId};
 use thiserror::Error;
 
 /// A configuration file that could not be used.
@@ -40,22 +41,16 @@ pub enum ConsoleConfigError {
     },
 }
 
-/// Which policy is chosen at start.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum PolicyChoice {
-    /// The simulator's scripted expert, emitting chunks like a policy.
-    Scripted,
-    /// A bundle directory.
-    Bundle(PathBuf),
-}
-
 /// `[console]`: what runs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ConsoleSection {
-    /// The task (scene, default policy, recording labels).
-    pub task: Task,
+    /// Which backend the robot comes from: `sim` (the built-in simulator), `dvrk` (the real
+    /// robot over ROS 2) or `replay` (a recorded session log).
+    pub backend: BackendKind,
+    /// The task (scene, default policy, recording labels); which exist is the backend's to
+    /// say.
+    pub task: TaskId,
     /// Seed of the scene's randomized start.
     pub seed: u64,
     /// The representation a scripted policy runs in.
@@ -69,7 +64,8 @@ pub struct ConsoleSection {
 impl Default for ConsoleSection {
     fn default() -> Self {
         ConsoleSection {
-            task: Task::NeedleHandover,
+            backend: BackendKind::Sim,
+            task: TaskId::from("needle_handover"),
             seed: 1,
             representation: ActionRepresentation::HybridRelative,
             log_dir: PathBuf::from("sessions"),
@@ -383,7 +379,7 @@ mod tests {
         let path = Path::new("console.toml");
         let e = ConsoleConfig::parse(path, "[control]\nrate_hz = 5\n").unwrap_err();
         assert!(e.to_string().contains("control.rate_hz"), "{e}");
-        let e = ConsoleConfig::parse(path, "[console]\ntask = \"juggling\"\n").unwrap_err();
+        let e = ConsoleConfig::parse(path, "[console]\nbackend = \"juggling\"\n").unwrap_err();
         assert!(e.to_string().contains("juggling"), "{e}");
         let e = ConsoleConfig::parse(path, "[deadman]\nsources = []\n").unwrap_err();
         assert!(e.to_string().contains("deadman.sources"), "{e}");

@@ -14,7 +14,7 @@ use srt_core::backend::RobotState;
 use srt_core::frames::{ArmId, ArmTarget};
 use srt_core::time::Timestamp;
 
-use crate::control::TeleopGoal;
+use crate::messages::TeleopGoal;
 
 /// Speeds of teleoperated motion (a drag moves the tool in the camera axes, not exactly under
 /// the pointer: the image scale depends on depth).

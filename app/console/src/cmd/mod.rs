@@ -1,0 +1,7 @@
+//! The subcommands, one file each.
+
+pub mod headless;
+pub mod options;
+pub mod render;
+pub mod repeatability;
+pub mod run;
