@@ -78,6 +78,8 @@ pub fn runtime_options(config: &ConsoleConfig) -> RuntimeOptions {
         provider: Provider::from_id(&config.policies.provider).unwrap_or(Provider::Cpu),
         bundle_provider: true,
         intra_threads: config.policies.threads,
+        // The console runs only bundles that prove themselves on this machine.
+        check_parity: true,
     }
 }
 

@@ -137,13 +137,22 @@ impl BundlePolicy {
             (None, None) => ExecutionMode::default(),
         };
         let p = &m.provenance;
-        let mut provenance = vec![("provider".to_owned(), format!("{:?}", bundle.provider()))];
+        // The engine and its reason, and the check on load: the policy card shows both.
+        let parity = bundle.parity().map_or_else(
+            || "not checked: the bundle stores no parity outputs (parity/parity.json)".to_owned(),
+            srt_policy::parity::ParityReport::describe,
+        );
+        let mut provenance = vec![
+            ("engine".to_owned(), bundle.engine().describe()),
+            ("parity".to_owned(), parity),
+        ];
         for (label, value) in [
             ("dataset", p.dataset.clone()),
             ("commit", p.commit.clone()),
             ("date", p.date.clone()),
             ("steps", p.training_steps.to_string()),
             ("notes", p.notes.clone()),
+            ("derived from", p.derived_from.clone()),
         ] {
             if !value.is_empty() && value != "0" {
                 provenance.push((label.to_owned(), value));

@@ -256,6 +256,9 @@ fn load(
     let options = RuntimeOptions {
         intra_threads: threads,
         provider,
+        // The bench measures every engine's deviation, the ones the console would refuse
+        // on load included.
+        check_parity: false,
         ..RuntimeOptions::default()
     };
     let t = Instant::now();

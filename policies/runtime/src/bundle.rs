@@ -11,7 +11,8 @@ use thiserror::Error;
 use crate::ddim::Ddim;
 use crate::error::BundleError;
 use crate::manifest::{Manifest, PolicyKind};
-use crate::runtime::RuntimeOptions;
+use crate::parity::ParityReport;
+use crate::runtime::{Engine, RuntimeOptions, choose_engine, ensure_loaded, provider_available};
 use crate::session::Graph;
 
 /// The graphs of a loaded bundle.
@@ -40,8 +41,10 @@ pub struct PolicyBundle {
     graphs: Graphs,
     /// DDIM steps per query (Diffusion Policy).
     ddim_steps: u32,
-    /// The execution provider its graphs run on.
-    provider: crate::runtime::Provider,
+    /// The engine its graphs run on, and why that one.
+    engine: Engine,
+    /// Its check on load against its stored outputs (`None`: it stores none).
+    parity: Option<ParityReport>,
 }
 
 /// A query that produced no usable chunk.
@@ -78,15 +81,23 @@ pub enum InferenceError {
 }
 
 impl PolicyBundle {
-    /// Loads the bundle in `dir`: the manifest, then each graph, checked against it.
+    /// Loads the bundle in `dir`: the manifest, then each graph, checked against it, on the
+    /// engine [`choose_engine`] picks; then, unless `options.check_parity` is off, runs the
+    /// bundle's parity input on that engine and refuses it if its outputs deviate from the
+    /// stored ones beyond the manifest's `[parity]` tolerance ([`crate::parity`]).
     pub fn load(dir: &Path, options: &RuntimeOptions) -> Result<PolicyBundle, BundleError> {
         let manifest = Manifest::load(dir)?;
-        let mut effective = options.clone();
-        if options.bundle_provider
-            && let Some(p) = manifest.runtime.provider
-        {
-            effective.provider = p;
-        }
+        // The console's provider chooses the process's library, never a bundle's
+        // preference, so which engine a bundle gets does not depend on the load order.
+        let loaded = ensure_loaded(options.library.as_deref(), options.provider)?;
+        let engine = choose_engine(options, manifest.runtime.provider, &loaded, |p| {
+            provider_available(p).unwrap_or(false)
+        });
+        let effective = RuntimeOptions {
+            provider: engine.provider,
+            ..options.clone()
+        };
+        let check_parity = options.check_parity;
         let options = &effective;
         let manifest_path = dir.join(crate::manifest::MANIFEST_FILE);
         let stats = manifest.action_stats().ok_or_else(|| {
@@ -121,14 +132,30 @@ impl PolicyBundle {
                 )
             }
         };
-        Ok(PolicyBundle {
+        let mut bundle = PolicyBundle {
             dir: dir.to_path_buf(),
             manifest,
             stats,
             graphs,
             ddim_steps,
-            provider: options.provider,
-        })
+            engine,
+            parity: None,
+        };
+        if check_parity {
+            bundle.parity = crate::parity::check(&mut bundle)?;
+        }
+        Ok(bundle)
+    }
+
+    /// The engine its graphs run on, and why that one.
+    pub fn engine(&self) -> &Engine {
+        &self.engine
+    }
+
+    /// Its check on load against its stored outputs: `None` if it stores none (or the check
+    /// was turned off).
+    pub fn parity(&self) -> Option<&ParityReport> {
+        self.parity.as_ref()
     }
 
     /// The bundle's directory.
@@ -138,7 +165,7 @@ impl PolicyBundle {
 
     /// The execution provider its graphs run on.
     pub fn provider(&self) -> crate::runtime::Provider {
-        self.provider
+        self.engine.provider
     }
 
     /// Its manifest.

@@ -45,9 +45,65 @@ pub enum BundleError {
         /// ONNX Runtime's message.
         message: String,
     },
+    /// On the engine it would run on, the bundle's parity input decodes further from its
+    /// stored outputs than its `[parity]` tolerance: on this machine it is another policy.
+    #[error(transparent)]
+    Deviates(Box<Deviation>),
+    /// The bundle's parity input did not give a decodable chunk on its engine.
+    #[error("{}: refused: on {engine} its parity input {message}; {instead}", dir.display())]
+    ParityFailed {
+        /// The bundle.
+        dir: PathBuf,
+        /// The engine it ran on.
+        engine: String,
+        /// What went wrong.
+        message: String,
+        /// What to load instead.
+        instead: String,
+    },
     /// ONNX Runtime itself is not available.
     #[error(transparent)]
     Runtime(#[from] crate::runtime::RuntimeError),
+}
+
+/// A bundle whose parity input decodes too far from its stored outputs on its engine.
+#[derive(Debug, Error)]
+#[error(
+    "{}: refused: on {engine} ({machine}) its parity input decodes {} mm and {}° from its \
+stored fp32 outputs ({relative_pct:.1} % of their RMS), beyond the bundle's tolerance of \
+{max_position_mm} mm and {max_rotation_deg}° (manifest.toml [parity]); {instead}",
+    dir.display(),
+    measured(*position_mm),
+    measured(*rotation_deg)
+    )]
+pub struct Deviation {
+    /// The bundle.
+    pub dir: PathBuf,
+    /// The engine it ran on.
+    pub engine: String,
+    /// The processor it ran on.
+    pub machine: String,
+    /// Largest position difference of a decoded target, mm.
+    pub position_mm: f64,
+    /// Largest rotation difference of a decoded target, degrees.
+    pub rotation_deg: f64,
+    /// Largest output difference over the stored outputs' RMS, percent.
+    pub relative_pct: f64,
+    /// The tolerance, mm.
+    pub max_position_mm: f64,
+    /// The tolerance, degrees.
+    pub max_rotation_deg: f64,
+    /// What to load instead.
+    pub instead: String,
+}
+
+/// A measured difference: three decimals, or three significant digits below 0.001.
+fn measured(v: f64) -> String {
+    if v != 0.0 && v.abs() < 1e-3 {
+        format!("{v:.2e}")
+    } else {
+        format!("{v:.3}")
+    }
 }
 
 impl BundleError {

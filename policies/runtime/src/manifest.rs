@@ -46,7 +46,18 @@
 //!
 //! [runtime]                         # optional: the engine a bundle was made for
 //! provider = "openvino_bf16"        # cpu, cuda, tensor_rt, openvino_fp32, openvino_bf16
+//!
+//! [parity]                          # optional: the check on load (these are the defaults)
+//! max_position_mm = 0.5             # decoded targets vs the stored outputs, worst target
+//! max_rotation_deg = 0.5
 //! ```
+//!
+//! `[provenance] derived_from` names the fp32 reference a derived bundle (an int8 one) was
+//! made from. A bundle's `parity/` directory (`parity.json` and little-endian f32 files, as
+//! `policies/tools/export.py` writes them) holds PyTorch's fp32 outputs for the fixed
+//! parity input ([`crate::parity::parity_input`]); on load the bundle runs that input on the
+//! engine it will use and is refused beyond `[parity]` (see [`crate::parity`]). A bundle
+//! with no `parity/` loads unchecked, and says so.
 //!
 //! A Diffusion Policy bundle has `[graphs.encoder]` (images → `global_cond` `[1, D]`),
 //! `[graphs.noise_predictor]` (`sample` `[1, chunk, 20]`, `timestep` `[1]` int64,
@@ -117,6 +128,10 @@ pub struct Provenance {
     /// Anything else.
     #[serde(default)]
     pub notes: String,
+    /// The fp32 reference bundle this one was derived from (by name; `quantize.py` writes
+    /// it), which a refusal for deviating names as the one to use instead.
+    #[serde(default)]
+    pub derived_from: String,
 }
 
 /// What the actions mean.
@@ -337,6 +352,44 @@ pub struct RuntimeSpec {
     pub provider: Option<crate::runtime::Provider>,
 }
 
+/// Default [`ParitySpec::max_position_mm`]: the project's accuracy goal for its fastest
+/// path against fp32 (README, the policy bench).
+pub const DEFAULT_PARITY_POSITION_MM: f64 = 0.5;
+
+/// Default [`ParitySpec::max_rotation_deg`], as [`DEFAULT_PARITY_POSITION_MM`].
+pub const DEFAULT_PARITY_ROTATION_DEG: f64 = 0.5;
+
+fn default_parity_position_mm() -> f64 {
+    DEFAULT_PARITY_POSITION_MM
+}
+
+fn default_parity_rotation_deg() -> f64 {
+    DEFAULT_PARITY_ROTATION_DEG
+}
+
+/// How close the engine a bundle runs on must come, on load, to the outputs the bundle
+/// stores for its parity input (`parity/`, PyTorch's fp32 outputs): both decoded against
+/// the identity pose for each arm, the largest difference of any target.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParitySpec {
+    /// Largest position difference, mm ([`DEFAULT_PARITY_POSITION_MM`] if absent).
+    #[serde(default = "default_parity_position_mm")]
+    pub max_position_mm: f64,
+    /// Largest rotation difference, degrees ([`DEFAULT_PARITY_ROTATION_DEG`] if absent).
+    #[serde(default = "default_parity_rotation_deg")]
+    pub max_rotation_deg: f64,
+}
+
+impl Default for ParitySpec {
+    fn default() -> Self {
+        ParitySpec {
+            max_position_mm: DEFAULT_PARITY_POSITION_MM,
+            max_rotation_deg: DEFAULT_PARITY_ROTATION_DEG,
+        }
+    }
+}
+
 /// A bundle's manifest, as written.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -372,6 +425,9 @@ pub struct Manifest {
     /// What it was made to run on.
     #[serde(default)]
     pub runtime: RuntimeSpec,
+    /// The tolerance of its check on load.
+    #[serde(default)]
+    pub parity: ParitySpec,
 }
 
 /// A shape as written in manifests, `[1, 4, 3, 224, 224]`; a dynamic (negative) dimension
@@ -450,7 +506,20 @@ impl Manifest {
         }
         self.validate_stats(path)?;
         self.validate_graphs(path)?;
-        self.validate_execution(path)
+        self.validate_execution(path)?;
+        self.validate_parity(path)
+    }
+
+    fn validate_parity(&self, path: &Path) -> Result<(), BundleError> {
+        for (field, v) in [
+            ("parity.max_position_mm", self.parity.max_position_mm),
+            ("parity.max_rotation_deg", self.parity.max_rotation_deg),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(BundleError::field(path, field, "a finite number > 0", v));
+            }
+        }
+        Ok(())
     }
 
     fn validate_action(&self, path: &Path) -> Result<(), BundleError> {

@@ -92,13 +92,19 @@ impl Provider {
 pub struct RuntimeOptions {
     /// An explicit library file (the config's path); searched first.
     pub library: Option<PathBuf>,
-    /// The execution provider, unless the bundle names one and `bundle_provider` is set.
+    /// The console's execution provider (`[policies] provider`): it chooses the process's
+    /// library and is every bundle's engine unless the bundle prefers another that library
+    /// has (see [`choose_engine`]).
     pub provider: Provider,
     /// Whether a bundle's own `[runtime] provider` (a bundle made for one engine, like an
-    /// int8 one for `OpenVINO`) is used instead of `provider`.
+    /// int8 one for `OpenVINO`) is honoured over `provider` where the library has it.
     pub bundle_provider: bool,
     /// Threads inside one operator (ONNX Runtime's intra-op pool).
     pub intra_threads: usize,
+    /// Whether a bundle proves itself on load: its parity input run on its engine, checked
+    /// against its stored outputs ([`crate::parity`]). On everywhere but in benchmarks that
+    /// measure an engine the check would refuse.
+    pub check_parity: bool,
 }
 
 impl Default for RuntimeOptions {
@@ -108,6 +114,7 @@ impl Default for RuntimeOptions {
             provider: Provider::Cpu,
             bundle_provider: true,
             intra_threads: 2,
+            check_parity: true,
         }
     }
 }
@@ -289,16 +296,20 @@ pub fn find_library_in(
     Err(RuntimeError::NotFound { looked })
 }
 
-/// The library loaded in this process and ONNX Runtime's environment (its thread pools and
-/// logging), kept for the process's lifetime.
-static LOADED: OnceLock<Result<(PathBuf, ort::environment::Environment), RuntimeError>> =
-    OnceLock::new();
+/// The library loaded in this process, the provider it was chosen for, and ONNX Runtime's
+/// environment (its thread pools and logging), kept for the process's lifetime.
+type LoadedLibrary = (PathBuf, Provider, ort::environment::Environment);
+
+static LOADED: OnceLock<Result<LoadedLibrary, RuntimeError>> = OnceLock::new();
 
 /// ONNX Runtime, loaded.
 #[derive(Debug, Clone, Copy)]
 pub struct Loaded {
     /// The library file.
     pub library: &'static Path,
+    /// The provider it was chosen for (the first one asked for in this process; a bundle
+    /// loads it for the console's provider, see [`choose_engine`]).
+    pub chosen_for: Provider,
     /// The process's environment, which sessions are made in.
     pub environment: &'static ort::environment::Environment,
 }
@@ -317,10 +328,10 @@ pub fn ensure_loaded(explicit: Option<&Path>, provider: Provider) -> Result<Load
             .with_name("srt-console")
             .build()
             .map_err(|e| load_error(&e))?;
-        Ok((path, environment))
+        Ok((path, provider, environment))
     });
-    let (path, environment) = match result {
-        Ok((p, e)) => (p.as_path(), e),
+    let (path, chosen_for, environment) = match result {
+        Ok((p, c, e)) => (p.as_path(), *c, e),
         Err(e) => return Err(e.clone()),
     };
     if let Some(asked) = explicit
@@ -334,8 +345,128 @@ pub fn ensure_loaded(explicit: Option<&Path>, provider: Provider) -> Result<Load
     }
     Ok(Loaded {
         library: path,
+        chosen_for,
         environment,
     })
+}
+
+impl Provider {
+    /// What the operator is told runs the graphs: the engine and its precision.
+    pub const fn label(self) -> &'static str {
+        match self {
+            Provider::Cpu => "CPU (ONNX Runtime's CPU provider, fp32)",
+            Provider::Cuda => "CUDA",
+            Provider::TensorRt => "TensorRT",
+            Provider::OpenVinoFp32 => "OpenVINO (fp32)",
+            Provider::OpenVinoBf16 => "OpenVINO (bf16)",
+        }
+    }
+
+    /// The provider's name as builds of ONNX Runtime are told apart (`OpenVINO`, `CUDA`).
+    const fn family(self) -> &'static str {
+        match self {
+            Provider::Cpu => "CPU",
+            Provider::Cuda => "CUDA",
+            Provider::TensorRt => "TensorRT",
+            Provider::OpenVinoFp32 | Provider::OpenVinoBf16 => "OpenVINO",
+        }
+    }
+}
+
+/// Whether the loaded library was built with `provider` (the CPU provider is in every
+/// build). A build that has it may still fail to start it (CUDA without a GPU): that is an
+/// error when the session is made.
+pub fn provider_available(provider: Provider) -> Result<bool, String> {
+    use ort::ep::ExecutionProvider as _;
+    let available = match provider {
+        Provider::Cpu => Ok(true),
+        Provider::Cuda => ort::ep::CUDA::is_available(),
+        Provider::TensorRt => ort::ep::TensorRT::is_available(),
+        Provider::OpenVinoFp32 | Provider::OpenVinoBf16 => ort::ep::OpenVINO::is_available(),
+    };
+    available.map_err(|e| e.to_string())
+}
+
+/// The engine a bundle's graphs run on, and why that one.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Engine {
+    /// The provider.
+    pub provider: Provider,
+    /// Why: whose choice it was, and what could not be had.
+    pub reason: String,
+}
+
+impl Engine {
+    /// `label: reason`, as the console's policy card shows it.
+    pub fn describe(&self) -> String {
+        format!("{}: {}", self.provider.label(), self.reason)
+    }
+}
+
+/// Chooses the engine of a bundle whose `[runtime] provider` is `preferred`, by the one rule:
+///
+/// 1. the console's provider ([`RuntimeOptions::provider`], `[policies] provider`) chose the
+///    process's library (once; see [`ensure_loaded`]) and is the engine of every bundle that
+///    names none;
+/// 2. a bundle's `[runtime] provider` (one made for an engine, like the int8 bundle for
+///    OpenVINO bf16) is honoured over the console's when [`RuntimeOptions::bundle_provider`]
+///    is on (the default) and the loaded library has it;
+/// 3. what the loaded library lacks is replaced by the next in that order (the bundle's, the
+///    console's, the CPU provider, which every build has), never refused: the reason says
+///    what was asked for and why it is not used.
+///
+/// `available` says whether the loaded library has a provider ([`provider_available`]).
+pub fn choose_engine(
+    options: &RuntimeOptions,
+    preferred: Option<Provider>,
+    loaded: &Loaded,
+    available: impl Fn(Provider) -> bool,
+) -> Engine {
+    let library = format!(
+        "this process's ONNX Runtime ({}, chosen for the {} provider)",
+        loaded.library.display(),
+        loaded.chosen_for.id()
+    );
+    let lacks = |p: Provider| format!("{library} has no {} provider", p.family());
+    let console = options.provider;
+    let mut not_used: Vec<String> = Vec::new();
+    match preferred {
+        Some(p) if options.bundle_provider => {
+            if available(p) {
+                return Engine {
+                    provider: p,
+                    reason: format!("the bundle's [runtime] provider {}", p.id()),
+                };
+            }
+            not_used.push(format!("the bundle prefers {}, but {}", p.id(), lacks(p)));
+        }
+        Some(p) if p != console => not_used.push(format!(
+            "the bundle prefers {}, but bundle preferences are off (bundle_provider = false)",
+            p.id()
+        )),
+        _ => {}
+    }
+    let whose = format!("the console's provider {}", console.id());
+    if available(console) {
+        let reason = if not_used.is_empty() {
+            whose
+        } else {
+            format!("{whose}: {}", not_used.join("; "))
+        };
+        return Engine {
+            provider: console,
+            reason,
+        };
+    }
+    not_used.push(format!(
+        "the console asks for {}, but {}",
+        console.id(),
+        lacks(console)
+    ));
+    Engine {
+        provider: Provider::Cpu,
+        reason: not_used.join("; "),
+    }
 }
 
 #[cfg(test)]

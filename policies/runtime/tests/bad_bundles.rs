@@ -160,21 +160,22 @@ fn a_nan_output_is_refused_with_its_place() {
 
 #[test]
 fn an_absent_execution_provider_is_named() {
-    // The PyPI `onnxruntime` wheel is CPU-only: asking it for CUDA is refused, not ignored.
+    // The PyPI `onnxruntime` wheel is CPU-only: asked for CUDA, the bundle runs on the CPU
+    // provider, and its engine says so (not ignored, not refused).
     let options = RuntimeOptions {
         provider: srt_policy::runtime::Provider::Cuda,
         ..RuntimeOptions::default()
     };
-    match PolicyBundle::load(&bundles().join("act_tiny"), &options) {
-        Ok(_) => println!("this ONNX Runtime has CUDA; nothing to check"),
-        Err(e) => {
-            let e = e.to_string();
-            println!("{e}");
-            assert!(
-                e.contains("execution provider cuda is not available in the ONNX Runtime at"),
-                "{e}"
-            );
-        }
+    let b = PolicyBundle::load(&bundles().join("act_tiny"), &options).unwrap();
+    let engine = b.engine().describe();
+    println!("{engine}");
+    if b.provider() != srt_policy::runtime::Provider::Cuda {
+        assert_eq!(b.provider(), srt_policy::runtime::Provider::Cpu);
+        assert!(
+            engine.contains("the console asks for cuda, but this process's ONNX Runtime (")
+                && engine.contains("has no CUDA provider"),
+            "{engine}"
+        );
     }
 }
 
@@ -185,14 +186,28 @@ fn a_bundle_names_the_engine_it_was_made_for() {
     let path = dir.join("manifest.toml");
     let text = std::fs::read_to_string(&path).unwrap();
     std::fs::write(&path, format!("{text}\n[runtime]\nprovider = \"cuda\"\n")).unwrap();
-    // The bundle's provider is used: CUDA, which the CPU wheel refuses by name.
-    let e = refused(dir);
-    assert!(e.contains("execution provider cuda"), "{e}");
-    // Unless the console overrides it.
+    // The bundle's provider is preferred: CUDA, which the CPU wheel lacks, so it runs on
+    // the console's provider and says why.
+    let b = PolicyBundle::load(dir, &RuntimeOptions::default()).unwrap();
+    let reason = &b.engine().reason;
+    if b.provider() != srt_policy::runtime::Provider::Cuda {
+        assert_eq!(b.provider(), srt_policy::runtime::Provider::Cpu);
+        assert!(
+            reason.starts_with("the console's provider cpu: the bundle prefers cuda, but")
+                && reason.ends_with("has no CUDA provider"),
+            "{reason}"
+        );
+    }
+    // With bundle preferences off, the console's provider, and the reason says so.
     let options = RuntimeOptions {
         bundle_provider: false,
         ..RuntimeOptions::default()
     };
     let b = PolicyBundle::load(dir, &options).unwrap();
     assert_eq!(b.provider(), srt_policy::runtime::Provider::Cpu);
+    assert!(
+        b.engine().reason.contains("bundle preferences are off"),
+        "{}",
+        b.engine().reason
+    );
 }

@@ -1,7 +1,13 @@
 //! Manifest parsing and validation: a valid ACT and a valid Diffusion Policy manifest load;
 //! each kind of mistake is refused with an error naming the file, the field and what was
 //! expected; no input makes the parser panic.
-#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, missing_docs)]
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::float_cmp,
+    missing_docs
+)]
 
 use std::path::Path;
 
@@ -175,6 +181,22 @@ fn valid_manifests_load() {
         r.runtime.provider,
         Some(srt_policy::runtime::Provider::OpenVinoBf16)
     );
+    // The parity check's tolerance: documented defaults, or the bundle's own.
+    assert_eq!(m.parity.max_position_mm, 0.5);
+    assert_eq!(m.parity.max_rotation_deg, 0.5);
+    assert_eq!(m.provenance.derived_from, "");
+    let p = parse(&format!(
+        "{}\n[parity]\nmax_position_mm = 0.05\n",
+        edit(
+            &act(),
+            "[provenance]\n",
+            "[provenance]\nderived_from = \"act_paper\"\n"
+        )
+    ))
+    .unwrap();
+    assert_eq!(p.parity.max_position_mm, 0.05);
+    assert_eq!(p.parity.max_rotation_deg, 0.5, "the other one defaults");
+    assert_eq!(p.provenance.derived_from, "act_paper");
 }
 
 #[test]
@@ -367,6 +389,18 @@ fn each_mistake_is_named() {
         (
             format!("{}\n[runtime]\nprovider = \"gpu\"\n", act()),
             "unknown variant `gpu`",
+        ),
+        (
+            format!("{}\n[parity]\nmax_position_mm = 0.0\n", act()),
+            "field `parity.max_position_mm`: expected a finite number > 0, found 0",
+        ),
+        (
+            format!("{}\n[parity]\nmax_rotation_deg = nan\n", act()),
+            "field `parity.max_rotation_deg`: expected a finite number > 0, found NaN",
+        ),
+        (
+            format!("{}\n[parity]\nmax_mm = 1.0\n", act()),
+            "unknown field `max_mm`",
         ),
         ("not toml at all [".to_owned(), "TOML parse error"),
     ];

@@ -1,0 +1,160 @@
+//! Every bundle the project ships loads in any order in one process (ONNX Runtime's library
+//! is loaded once, for the console's provider): `act_tiny`, `dp_tiny`, and a bundle made for
+//! OpenVINO bf16 (a copy of `act_tiny` with the `[runtime]` section and provenance that
+//! `quantize.py` writes). Where the library lacks the provider a bundle prefers, the bundle
+//! runs on what it has and its engine says why; each bundle also passes its parity check on
+//! the engine it got.
+//!
+//! Needs ONNX Runtime: `policies/tools/setup.sh` installs it (CI runs it).
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::print_stdout,
+    missing_docs
+)]
+
+use std::path::{Path, PathBuf};
+
+use srt_policy::PolicyBundle;
+use srt_policy::runtime::{Provider, RuntimeOptions, provider_available};
+
+fn shipped(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join("bundles")
+        .join(name)
+}
+
+/// `act_tiny` as a bundle made for OpenVINO bf16, in `root/act_tiny_openvino`, parity
+/// outputs included (the fp32 reference's, as `quantize.py` keeps them).
+fn openvino_bundle(root: &Path) -> PathBuf {
+    let source = shipped("act_tiny");
+    let dir = root.join("act_tiny_openvino");
+    std::fs::create_dir_all(dir.join("parity")).unwrap();
+    std::fs::copy(source.join("act.onnx"), dir.join("act.onnx")).unwrap();
+    for f in ["parity.json", "actions.f32"] {
+        std::fs::copy(source.join("parity").join(f), dir.join("parity").join(f)).unwrap();
+    }
+    let manifest = std::fs::read_to_string(source.join("manifest.toml"))
+        .unwrap()
+        .replacen("name = \"act_tiny\"", "name = \"act_tiny_openvino\"", 1)
+        .replacen(
+            "[provenance]\n",
+            "[provenance]\nderived_from = \"act_tiny\"\n",
+            1,
+        );
+    std::fs::write(
+        dir.join("manifest.toml"),
+        format!("{manifest}\n[runtime]\nprovider = \"openvino_bf16\"\n"),
+    )
+    .unwrap();
+    dir
+}
+
+fn permutations<T: Clone>(items: &[T]) -> Vec<Vec<T>> {
+    if items.len() <= 1 {
+        return vec![items.to_vec()];
+    }
+    let mut out = Vec::new();
+    for i in 0..items.len() {
+        let mut rest = items.to_vec();
+        let first = rest.remove(i);
+        for mut p in permutations(&rest) {
+            p.insert(0, first.clone());
+            out.push(p);
+        }
+    }
+    out
+}
+
+#[test]
+fn every_shipped_bundle_loads_in_every_order_with_the_engine_it_says() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bundles = [
+        shipped("act_tiny"),
+        shipped("dp_tiny"),
+        openvino_bundle(tmp.path()),
+    ];
+    let orders = permutations(&bundles);
+    assert_eq!(orders.len(), 6);
+    // The console's own setting, as `assets/config/console.toml` ships it.
+    let options = RuntimeOptions::default();
+    for order in &orders {
+        let mut loaded = Vec::new();
+        for dir in order {
+            let b = PolicyBundle::load(dir, &options).unwrap_or_else(|e| {
+                panic!("{} in order {order:?}: {e}", dir.display());
+            });
+            loaded.push(b);
+        }
+        for b in &loaded {
+            let name = b.manifest().name.as_str();
+            let engine = b.engine();
+            let described = engine.describe();
+            println!("{name}: {described}");
+            let parity = b
+                .parity()
+                .unwrap_or_else(|| panic!("{name} was not checked"));
+            println!("  parity: {}", parity.describe());
+            if name == "act_tiny_openvino" {
+                if provider_available(Provider::OpenVinoBf16).unwrap() {
+                    assert_eq!(engine.provider, Provider::OpenVinoBf16, "{described}");
+                    assert!(
+                        described.contains("the bundle's [runtime] provider openvino_bf16"),
+                        "{described}"
+                    );
+                } else {
+                    assert_eq!(engine.provider, Provider::Cpu, "{described}");
+                    for part in [
+                        "CPU",
+                        "the console's provider cpu",
+                        "the bundle prefers openvino_bf16, but this process's ONNX Runtime (",
+                        "chosen for the cpu provider) has no OpenVINO provider",
+                    ] {
+                        assert!(described.contains(part), "{part:?} not in {described}");
+                    }
+                }
+            } else {
+                assert_eq!(engine.provider, Provider::Cpu, "{described}");
+                assert_eq!(engine.reason, "the console's provider cpu");
+            }
+        }
+    }
+}
+
+#[test]
+fn the_console_s_own_provider_falls_back_too_and_says_so() {
+    let options = RuntimeOptions {
+        provider: Provider::Cuda,
+        ..RuntimeOptions::default()
+    };
+    let b = PolicyBundle::load(&shipped("act_tiny"), &options).unwrap();
+    let described = b.engine().describe();
+    if provider_available(Provider::Cuda).unwrap() {
+        assert_eq!(b.provider(), Provider::Cuda, "{described}");
+    } else {
+        assert_eq!(b.provider(), Provider::Cpu, "{described}");
+        assert!(
+            described.contains("the console asks for cuda, but this process's ONNX Runtime"),
+            "{described}"
+        );
+        assert!(described.contains("has no CUDA provider"), "{described}");
+    }
+}
+
+#[test]
+fn with_bundle_preferences_off_the_console_s_provider_runs_and_the_reason_says_so() {
+    let tmp = tempfile::tempdir().unwrap();
+    let options = RuntimeOptions {
+        bundle_provider: false,
+        ..RuntimeOptions::default()
+    };
+    let b = PolicyBundle::load(&openvino_bundle(tmp.path()), &options).unwrap();
+    assert_eq!(b.provider(), Provider::Cpu);
+    let reason = &b.engine().reason;
+    assert!(
+        reason.starts_with("the console's provider cpu: the bundle prefers openvino_bf16, but bundle preferences are off"),
+        "{reason}"
+    );
+}
