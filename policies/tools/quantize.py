@@ -121,9 +121,15 @@ def main() -> None:
                   lambda m: f'notes = "{m.group(1)}; {a.ops} in static int8 (QDQ, {a.method}), calibrated on '
                             f'{len(samples)} simulator observations by quantize.py from {name}"',
                   text, count=1, flags=re.M)
+    # The reference it was derived from, which a refusal on load names as the one to use.
+    text = text.replace("[provenance]\n", f'[provenance]\nderived_from = "{name}"\n', 1)
     text = text.rstrip("\n") + "\n\n[runtime]\nprovider = \"openvino_bf16\"\n"
     (a.out / "manifest.toml").write_text(text)
+    # The reference's parity outputs (PyTorch fp32): on load the console runs the parity input
+    # on the engine the bundle gets and refuses it beyond its [parity] tolerance (default
+    # 0.5 mm and 0.5 degrees), so the int8 bundle proves itself on each machine.
     shutil.rmtree(a.out / "parity", ignore_errors=True)
+    shutil.copytree(a.bundle / "parity", a.out / "parity")
     print(f"{a.out}: {name} with {a.ops} in int8, calibrated on {len(samples)} observations")
 
 

@@ -1,0 +1,96 @@
+//! The console set to OpenVINO (`[policies] provider = "openvino_fp32"`): its provider
+//! chooses the library, the OpenVINO build in `.venv-openvino/` where `setup.sh --openvino`
+//! made one (CI does). Every shipped bundle then loads in every order, each on the engine
+//! its engine line names: the fp32 bundles on OpenVINO fp32, the bundle made for OpenVINO
+//! bf16 on bf16; without that build the library is the CPU one and every bundle falls back
+//! to the CPU provider, saying why. Each passes its parity check on the engine it got. Its
+//! own test binary: the library is loaded once per process.
+//!
+//! Needs ONNX Runtime: `policies/tools/setup.sh` installs it (CI runs it).
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::panic,
+    clippy::print_stdout,
+    missing_docs
+)]
+
+use std::path::{Path, PathBuf};
+
+use srt_policy::PolicyBundle;
+use srt_policy::runtime::{Provider, RuntimeOptions, provider_available};
+
+fn shipped(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join("bundles")
+        .join(name)
+}
+
+/// `act_tiny` as a bundle made for OpenVINO bf16, parity outputs included.
+fn openvino_bundle(root: &Path) -> PathBuf {
+    let source = shipped("act_tiny");
+    let dir = root.join("act_tiny_openvino");
+    std::fs::create_dir_all(dir.join("parity")).unwrap();
+    std::fs::copy(source.join("act.onnx"), dir.join("act.onnx")).unwrap();
+    for f in ["parity.json", "actions.f32"] {
+        std::fs::copy(source.join("parity").join(f), dir.join("parity").join(f)).unwrap();
+    }
+    let manifest = std::fs::read_to_string(source.join("manifest.toml"))
+        .unwrap()
+        .replacen("name = \"act_tiny\"", "name = \"act_tiny_openvino\"", 1);
+    std::fs::write(
+        dir.join("manifest.toml"),
+        format!("{manifest}\n[runtime]\nprovider = \"openvino_bf16\"\n"),
+    )
+    .unwrap();
+    dir
+}
+
+#[test]
+fn with_the_console_on_openvino_every_order_loads_each_on_the_engine_it_says() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bundles = [
+        shipped("act_tiny"),
+        shipped("dp_tiny"),
+        openvino_bundle(tmp.path()),
+    ];
+    let options = RuntimeOptions {
+        provider: Provider::OpenVinoFp32,
+        ..RuntimeOptions::default()
+    };
+    let orders: [[usize; 3]; 6] = [
+        [0, 1, 2],
+        [0, 2, 1],
+        [1, 0, 2],
+        [1, 2, 0],
+        [2, 0, 1],
+        [2, 1, 0],
+    ];
+    for order in orders {
+        for i in order {
+            let b = PolicyBundle::load(&bundles[i], &options)
+                .unwrap_or_else(|e| panic!("{} in order {order:?}: {e}", bundles[i].display()));
+            let name = b.manifest().name.clone();
+            let described = b.engine().describe();
+            println!("{name}: {described}");
+            println!("  parity: {}", b.parity().expect("checked").describe());
+            if provider_available(Provider::OpenVinoFp32).unwrap() {
+                let want = if name == "act_tiny_openvino" {
+                    Provider::OpenVinoBf16
+                } else {
+                    Provider::OpenVinoFp32
+                };
+                assert_eq!(b.provider(), want, "{described}");
+            } else {
+                assert_eq!(b.provider(), Provider::Cpu, "{described}");
+                assert!(
+                    described.contains(
+                        "the console asks for openvino_fp32, but this process's ONNX Runtime ("
+                    ) && described.ends_with("has no OpenVINO provider"),
+                    "{described}"
+                );
+            }
+        }
+    }
+}
