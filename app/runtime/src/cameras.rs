@@ -10,6 +10,7 @@ use srt_core::camera::{CameraFrame, CameraId, CameraSource};
 use srt_core::time::{Clock, Timestamp};
 
 use crate::bus::{CameraTimes, StoppableThread, index_of, lock};
+use crate::tap::Tap;
 
 /// One feed as the GUI and inference see it.
 #[derive(Debug, Clone, Default)]
@@ -30,6 +31,8 @@ pub struct FeedState {
 #[derive(Debug, Default)]
 pub struct Feeds {
     feeds: [Mutex<FeedState>; 4],
+    /// Every accepted frame, for recorders.
+    tap: Tap<CameraFrame>,
 }
 
 impl Feeds {
@@ -41,6 +44,11 @@ impl Feeds {
     /// The newest frame of `camera`.
     pub fn frame(&self, camera: CameraId) -> Option<CameraFrame> {
         lock(&self.feeds[index_of(camera)]).frame.clone()
+    }
+
+    /// Where a recorder subscribes to every accepted frame (never slowing this thread).
+    pub fn tap(&self) -> &Tap<CameraFrame> {
+        &self.tap
     }
 
     fn update(&self, camera: CameraId, f: impl FnOnce(&mut FeedState)) {
@@ -83,6 +91,7 @@ pub fn spawn(
                                 0.0
                             };
                             times.record(camera, frame.captured_at);
+                            feeds.tap.publish(&frame);
                             feeds.update(camera, |f| {
                                 f.frame = Some(frame);
                                 f.fps = fps;

@@ -59,6 +59,9 @@ pub struct ConsoleSection {
     pub log_dir: PathBuf,
     /// The simulator's own configuration file; empty: the project's default.
     pub simulator_config: PathBuf,
+    /// Record the control loop (`<log_dir>/control-<unix time>.jsonl`, next to the session
+    /// log): its inputs and commands, for replay.
+    pub record: bool,
 }
 
 impl Default for ConsoleSection {
@@ -70,6 +73,7 @@ impl Default for ConsoleSection {
             representation: ActionRepresentation::HybridRelative,
             log_dir: PathBuf::from("sessions"),
             simulator_config: PathBuf::new(),
+            record: true,
         }
     }
 }
@@ -186,6 +190,8 @@ pub struct ConsoleConfig {
     pub policies: PoliciesSection,
     /// Cameras.
     pub cameras: CamerasSection,
+    /// What `backend = "replay"` plays.
+    pub replay: crate::replay::ReplaySection,
 }
 
 /// The project's default console configuration file.

@@ -37,9 +37,13 @@ use crate::messages::{
     ControlMessage, ControlSnapshot, LATENESS_SAMPLES, NotListening, QueryPurpose, QueryRequest,
     SentCommand, TeleopGoal, TickStats,
 };
+use crate::record::{
+    RecordHeader, RecordSink, RecordedChunk, RecordedMessage, SentRecord, TickKind,
+};
+use crate::tap::{ControlTapEvent, Tap};
 
-/// Settings of the control loop.
-#[derive(Debug, Clone, PartialEq)]
+/// Settings of the control loop (written into every control record's header).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ControlConfig {
     /// Tick period, seconds.
     pub period_s: f64,
@@ -122,6 +126,8 @@ pub struct ControlHandles {
     pub history: Arc<AnchorHistory>,
     /// The newest query request, for inference.
     pub queries: Arc<Latest<QueryRequest>>,
+    /// Robot states and commands, for recorders (never slowing the loop).
+    pub tap: Arc<Tap<ControlTapEvent>>,
 }
 
 impl ControlHandles {
@@ -189,6 +195,8 @@ pub struct ControlLoop {
     camera_frames: [(CameraId, Timestamp); CAMERA_COUNT],
     /// Messages received between ticks (by the thread's early wake-up), handled next tick.
     pending: Vec<ControlMessage>,
+    /// The control record's writer, if recording.
+    record: Option<RecordSink>,
 }
 
 fn validate(config: &ControlConfig) -> Result<(), ControlConfigError> {
@@ -274,6 +282,7 @@ impl ControlLoop {
             snapshot: snapshot.reader(),
             history: anchors.history(),
             queries: Arc::new(Latest::new()),
+            tap: Arc::new(Tap::new()),
         };
         let control = ControlLoop {
             backend,
@@ -310,6 +319,7 @@ impl ControlLoop {
             approved: Vec::with_capacity(8),
             camera_frames: [(CameraId::EndoscopeLeft, Timestamp::ZERO); CAMERA_COUNT],
             pending: Vec::with_capacity(64),
+            record: None,
             config,
         };
         Ok((control, handles))
@@ -318,6 +328,21 @@ impl ControlLoop {
     /// The gate's state.
     pub fn state(&self) -> GateState {
         self.gate.state()
+    }
+
+    /// What a control record of this loop starts with: everything needed to rebuild it.
+    pub fn record_header(&self) -> RecordHeader {
+        RecordHeader::new(self.backend.name(), self.config.clone())
+    }
+
+    /// Records every tick from now on into `sink` (from [`crate::record::Recorder`]).
+    pub fn record_into(&mut self, sink: RecordSink) {
+        self.record = Some(sink);
+    }
+
+    /// The entry of the tick being recorded, if any.
+    fn recording(&mut self) -> Option<&mut crate::record::TickRecord> {
+        self.record.as_mut().and_then(RecordSink::current)
     }
 
     fn emit(&mut self, event: SafetyEvent) {
@@ -339,7 +364,21 @@ impl ControlLoop {
 
     /// Sends one command; `false` if the backend refused it (reported once per change).
     fn send_one(&mut self, now: Timestamp, command: RobotCommand) -> bool {
-        match self.backend.send(command) {
+        let result = self.backend.send(command);
+        if let Some(entry) = self.recording() {
+            entry.sent.push(SentRecord {
+                command,
+                refused: result.as_ref().err().map(ToString::to_string),
+            });
+        }
+        if self.handles.tap.is_listened() {
+            self.handles.tap.publish(&ControlTapEvent::Command {
+                at: now,
+                command,
+                accepted: result.is_ok(),
+            });
+        }
+        match result {
             Ok(()) => true,
             Err(e) => {
                 // The gate faults on what the backend then reports (or retries a hold).
@@ -368,6 +407,10 @@ impl ControlLoop {
     }
 
     fn handle_message(&mut self, now: Timestamp, message: ControlMessage) {
+        if let Some(entry) = self.recording() {
+            // A copy, except an arm request's policy info (not a steady tick's message).
+            entry.messages.push(RecordedMessage(message.clone()));
+        }
         match message {
             ControlMessage::Deadman(sample) => self.deadman.push(sample),
             ControlMessage::Gate(request) => self.requests.push(request),
@@ -458,9 +501,35 @@ impl ControlLoop {
     /// One iteration at `now`; `scheduled` is false for a tick run early on an urgent
     /// message, which may hold but never streams motion.
     pub fn tick_as(&mut self, now: Timestamp, scheduled: bool) -> GateState {
+        if let Some(record) = self.record.as_mut() {
+            let kind = if scheduled {
+                TickKind::Scheduled
+            } else {
+                TickKind::Early
+            };
+            record.begin(now, kind);
+        }
+        let state = self.tick_inner(now, scheduled);
+        if let Some(record) = self.record.as_mut() {
+            record.finish(state);
+        }
+        state
+    }
+
+    fn tick_inner(&mut self, now: Timestamp, scheduled: bool) -> GateState {
         // 1. The robot.
         match self.backend.latest_state() {
             Ok(Some(state)) => {
+                if let Some(entry) = self.recording() {
+                    // Its error and warning lists are empty on a healthy robot: no allocation.
+                    entry.state = Some(state.clone());
+                }
+                if self.handles.tap.is_listened() {
+                    self.handles.tap.publish(&ControlTapEvent::State {
+                        at: now,
+                        state: state.clone(),
+                    });
+                }
                 self.anchors.push(&state);
                 match self.robot.as_mut() {
                     Some(robot) => robot.clone_from(&state),
@@ -471,6 +540,9 @@ impl ControlLoop {
             Ok(None) => {}
             Err(e) => {
                 let text = e.to_string();
+                if let Some(entry) = self.recording() {
+                    entry.state_error = Some(text.clone());
+                }
                 if self.backend_error.as_deref() != Some(text.as_str()) {
                     self.note(now, "read state", text.clone());
                     self.backend_error = Some(text);
@@ -493,7 +565,13 @@ impl ControlLoop {
         // 3. From inference: a failure (never overwritten) and the newest chunk, executed
         // only while Running and only if the armed policy made it (others were previews).
         let policy_error = self.handles.failures.try_pop();
-        if let Some(chunk) = self.handles.chunks.try_take() {
+        let chunk = self.handles.chunks.try_take();
+        if let Some(entry) = self.recording() {
+            entry.failure.clone_from(&policy_error);
+            // The targets are shared, not copied.
+            entry.chunk = chunk.clone().map(RecordedChunk);
+        }
+        if let Some(chunk) = chunk {
             let armed = self.gate.policy().map(|p| p.id);
             if self.gate.state() == GateState::Running {
                 if Some(chunk.policy) != armed {
@@ -553,6 +631,12 @@ impl ControlLoop {
 
         // 5. The gate.
         let frames = self.handles.camera_times.fill(&mut self.camera_frames);
+        let camera_frames = self.camera_frames;
+        if let Some(entry) = self.recording() {
+            entry
+                .camera_frames
+                .extend_from_slice(&camera_frames[..frames]);
+        }
         let requests = std::mem::take(&mut self.requests);
         let output = self.gate.tick(&TickInput {
             now,
@@ -695,11 +779,18 @@ impl ControlLoop {
             return;
         }
         self.stopped = true;
+        if let Some(record) = self.record.as_mut() {
+            record.begin(now, TickKind::Shutdown);
+        }
         let _hold = self.gate.shutdown(now, self.robot.as_ref());
         self.send_all(now, |_| ArmCommand::Hold);
         self.hold_commands += 1;
         self.emit_gate_events();
         self.publish(now, SentCommand::Hold, None, false);
+        let state = self.gate.state();
+        if let Some(record) = self.record.as_mut() {
+            record.finish(state);
+        }
     }
 
     fn request_query(&mut self, now: Timestamp, purpose: QueryPurpose) {

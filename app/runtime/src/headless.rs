@@ -91,6 +91,9 @@ pub struct HeadlessReport {
     pub live_task_detail: Option<String>,
     /// The session log's file.
     pub session_log: Option<String>,
+    /// The control record's file (complete once the run has returned), for
+    /// `srt-console replay`.
+    pub control_record: Option<String>,
 }
 
 fn wait_for<T>(timeout: Duration, mut f: impl FnMut() -> Option<T>) -> Option<T> {
@@ -261,6 +264,7 @@ pub fn run(
         live_task_success: live.as_ref().map(|r| r.success),
         live_task_detail: live.map(|r| r.detail),
         session_log: log.path().map(|p| p.display().to_string()),
+        control_record: pipeline.record_path().map(|p| p.display().to_string()),
     };
     drop(pipeline);
     Ok(report)

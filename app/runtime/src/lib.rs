@@ -7,6 +7,8 @@
 //! - [`inference`]: the policy thread (`srt-inference`, loading on `srt-policy-load`), over
 //!   any [`policy::Policy`];
 //! - [`session_log`]: the session log writer (`srt-session-log`);
+//! - [`record`]: the control record's writer (`srt-control-record`), replayed by [`replay`];
+//! - [`tap`]: where recorders subscribe to states, commands and frames;
 //! - [`gamepad`]: the gamepad (`srt-gamepad`), a deadman source and teleoperation input;
 //! - [`pipeline`]: one task's backend, cameras, control loop and inference, wired;
 //! - [`headless`]: the console without a window.
@@ -22,5 +24,8 @@ pub mod inference;
 pub mod messages;
 pub mod pipeline;
 pub mod policy;
+pub mod record;
+pub mod replay;
 pub mod session_log;
+pub mod tap;
 pub mod teleop;

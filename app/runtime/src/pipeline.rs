@@ -2,6 +2,7 @@
 //! names), the camera thread, the control loop and inference, wired together. Changing the
 //! task builds a new pipeline (the scene, the default policy and the labels all follow it).
 
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -18,6 +19,7 @@ use crate::factory::{
     BackendFactory, BackendRequest, ExpertSource, FactoryError, SceneProbe, StartedBackend, TaskId,
 };
 use crate::inference::{InferenceContext, InferenceThread};
+use crate::record::{DEFAULT_CAPACITY, RecordError, RecordSummary, Recorder};
 
 /// Why a pipeline did not start.
 #[derive(Debug, Error)]
@@ -28,6 +30,9 @@ pub enum PipelineError {
     /// The control configuration.
     #[error(transparent)]
     Control(#[from] control::ControlConfigError),
+    /// The control record could not be opened.
+    #[error(transparent)]
+    Record(#[from] RecordError),
     /// A thread could not start.
     #[error("cannot start the {what} thread: {source}")]
     Thread {
@@ -69,6 +74,25 @@ pub struct Pipeline {
     // and so stops it), then inference, then the cameras.
     control_thread: ControlThread,
     camera_thread: CameraThread,
+    /// The control record's writer, until the loop has stopped.
+    recorder: Option<Recorder>,
+    record_path: Option<PathBuf>,
+    record_summary: Option<Result<RecordSummary, String>>,
+}
+
+/// A new control record's file in `dir`: `control-<unix time>.jsonl`, next to the session
+/// log of the same run.
+pub fn new_record_path(dir: &Path) -> PathBuf {
+    let unix_s = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let mut path = dir.join(format!("control-{unix_s}.jsonl"));
+    let mut n = 1;
+    while path.exists() {
+        path = dir.join(format!("control-{unix_s}-{n}.jsonl"));
+        n += 1;
+    }
+    path
 }
 
 /// The runtime options the configuration names.
@@ -120,8 +144,21 @@ impl Pipeline {
             expert,
             scene,
         } = started;
-        let (control_loop, control) =
+        let (mut control_loop, control) =
             ControlLoop::new(backend, control_config.clone(), settings.events.clone())?;
+        let recorder = if config.console.record && !config.console.log_dir.as_os_str().is_empty() {
+            let mut header = control_loop.record_header();
+            header.task = Some(task.to_string());
+            let path = new_record_path(&config.console.log_dir);
+            let (recorder, sink) = Recorder::create(&path, &header, DEFAULT_CAPACITY)?;
+            control_loop.record_into(sink);
+            Some(recorder)
+        } else {
+            None
+        };
+        let record_path = recorder
+            .as_ref()
+            .and_then(|r| r.path().map(Path::to_path_buf));
         let feeds = Arc::new(Feeds::default());
         let camera_thread = cameras::spawn(
             sources,
@@ -165,13 +202,30 @@ impl Pipeline {
             scene,
             control_thread,
             camera_thread,
+            recorder,
+            record_path,
+            record_summary: None,
         })
+    }
+
+    /// The control record's file, if recording (`[console] record`).
+    pub fn record_path(&self) -> Option<&Path> {
+        self.record_path.as_deref()
+    }
+
+    /// What the control record's writer wrote, once the pipeline has stopped.
+    pub fn record_summary(&self) -> Option<&Result<RecordSummary, String>> {
+        self.record_summary.as_ref()
     }
 
     /// Stops every thread: the control loop first (its last act is a hold of both arms,
     /// logged), so that waiting out an inference query never keeps the robot moving.
     pub fn stop(&mut self) {
         self.control_thread.stop();
+        // The loop is gone (its last entry, the shutdown's holds, is in): the writer ends.
+        if let Some(recorder) = self.recorder.take() {
+            self.record_summary = Some(recorder.finish().map_err(|e| e.to_string()));
+        }
         self.inference.stop();
         self.camera_thread.stop();
     }

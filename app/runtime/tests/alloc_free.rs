@@ -1,7 +1,8 @@
 //! The real-time control loop allocates nothing in a steady Running tick (safety review,
 //! defect 12): a counting global allocator counts every allocation the control thread makes
 //! while it ticks, with chunks arriving, camera times, deadman heartbeats, a GUI-like reader
-//! of the snapshot on another thread and the session log's channel draining.
+//! of the snapshot on another thread, the session log's channel draining, the control
+//! record on and a recorder subscribed to the tap.
 
 // A global allocator is the one way to count allocations; it only forwards to the system
 // allocator and counts, per thread, in a thread-local cell.
@@ -114,6 +115,16 @@ fn a_steady_running_tick_allocates_nothing() {
         events_tx,
     )
     .unwrap();
+    // Recording on, its writer on its own thread, and a recorder on the tap: neither may
+    // make a tick allocate.
+    let (recorder, sink) = srt_runtime::record::Recorder::to_writer(
+        Box::new(std::io::sink()),
+        &control.record_header(),
+        1024,
+    )
+    .unwrap();
+    control.record_into(sink);
+    let tap = handles.tap.subscribe(10_000);
 
     // A GUI-like reader on its own thread, holding each snapshot for a moment.
     let stop = Arc::new(AtomicBool::new(false));
@@ -259,6 +270,19 @@ fn a_steady_running_tick_allocates_nothing() {
         "the robot moved"
     );
     assert!(running_seen > 0, "the reader saw the loop running");
+    assert!(
+        tap.receiver.try_iter().count() > 600,
+        "the tap saw states and commands"
+    );
+    assert_eq!(tap.dropped(), 0);
+    drop(control);
+    let summary = recorder.finish().unwrap();
+    assert_eq!(summary.end.dropped, 0, "every tick recorded");
+    assert!(
+        summary.end.ticks >= 520,
+        "{} ticks recorded",
+        summary.end.ticks
+    );
     assert!(
         allocating_ticks.is_empty(),
         "steady Running ticks that allocated (tick, allocations): {allocating_ticks:?}; \
