@@ -6,10 +6,14 @@
 use std::sync::Arc;
 
 use srt_runtime::factory::Backends;
+use srt_runtime::replay::ReplayFactory;
 
 pub mod sim;
 
-/// Every backend this console is built with, by kind.
+/// Every backend this console is built with, by kind: the simulator, and the replay of a
+/// control record (`backend = "replay"`, `[replay] record = "…"`).
 pub fn backends() -> Backends {
-    Backends::new().with(Arc::new(sim::SimFactory))
+    Backends::new()
+        .with(Arc::new(sim::SimFactory))
+        .with(Arc::new(ReplayFactory))
 }

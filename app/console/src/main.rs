@@ -39,6 +39,10 @@ enum Command {
     /// infinity sign in the reference set-up, move the set-up joints, replay it in each
     /// action representation, and print the tracking RMSE of the true tool tips (mm).
     Repeatability(cmd::repeatability::RepeatabilityArgs),
+    /// Replays a control record (`sessions/control-….jsonl`) through the control loop and
+    /// prints "identical: N ticks, M commands" or the first tick where the commands differ
+    /// (exit status 1).
+    Replay(cmd::replay::ReplayArgs),
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -50,6 +54,7 @@ fn run(cli: Cli) -> Result<()> {
         Some(Command::Headless(args)) => cmd::headless::run(&args),
         Some(Command::Render(args)) => cmd::render::run(&args),
         Some(Command::Repeatability(args)) => cmd::repeatability::run(&args),
+        Some(Command::Replay(args)) => cmd::replay::run(&args),
     }
 }
 

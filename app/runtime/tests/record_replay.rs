@@ -531,3 +531,62 @@ fn a_slow_tap_subscriber_loses_values_and_a_fast_one_gets_every_one_in_order() {
     assert_eq!(slow.receiver.try_iter().count(), 4);
     assert_eq!(slow.dropped(), received.len() as u64 - 4);
 }
+
+#[test]
+fn a_pipeline_on_the_replay_backend_shows_the_recorded_states() {
+    use srt_runtime::config::ConsoleConfig;
+    use srt_runtime::factory::TaskId;
+    use srt_runtime::pipeline::{Pipeline, PipelineSettings};
+    use srt_runtime::replay::{PLAYBACK_NAME, ReplayFactory};
+
+    let dir = tempfile::tempdir().unwrap();
+    let path = record_session(dir.path());
+    let record = Record::read(&path).unwrap();
+    let recorded: Vec<Pose> = record
+        .ticks
+        .iter()
+        .filter_map(|t| {
+            t.state
+                .as_ref()
+                .map(|s| s.arms.psm1.measured_camera_from_tool)
+        })
+        .collect();
+    let mut config = ConsoleConfig::default();
+    config.console.log_dir = std::path::PathBuf::new();
+    config.control.realtime = false;
+    config.replay.record = path;
+    let (events, _events_rx) = mpsc::sync_channel(100_000);
+    let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
+    let settings = PipelineSettings {
+        config,
+        clock,
+        events,
+        factory: Arc::new(ReplayFactory),
+    };
+    let mut pipeline = Pipeline::start(&settings, &TaskId::from("recorded")).unwrap();
+    assert_eq!(pipeline.record_path(), None, "no log dir: no record");
+    let mut seen: Vec<Pose> = Vec::new();
+    let start = std::time::Instant::now();
+    while start.elapsed() < Duration::from_millis(1500) {
+        let snapshot = pipeline.control.snapshot();
+        assert_eq!(snapshot.backend, PLAYBACK_NAME);
+        if let Some(robot) = snapshot.robot.as_ref() {
+            let pose = robot.arms.psm1.measured_camera_from_tool;
+            if seen.last() != Some(&pose) {
+                seen.push(pose);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(3));
+    }
+    pipeline.stop();
+    assert!(seen.len() > 10, "{} distinct states shown", seen.len());
+    // Every pose shown is one recorded, in the recorded order.
+    let mut from = 0;
+    for pose in &seen {
+        let at = recorded[from..]
+            .iter()
+            .position(|p| p == pose)
+            .unwrap_or_else(|| panic!("{pose:?} was not recorded (after state {from})"));
+        from += at;
+    }
+}

@@ -4,4 +4,5 @@ pub mod headless;
 pub mod options;
 pub mod render;
 pub mod repeatability;
+pub mod replay;
 pub mod run;
