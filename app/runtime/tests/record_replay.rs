@@ -431,6 +431,12 @@ fn a_record_of_the_real_control_thread_replays_identically() {
         }
     };
     cameras();
+    // Idle first (the first tick has no robot state yet, and arming is refused then).
+    let idle = std::time::Instant::now();
+    while handles.snapshot().gate.state != GateState::Idle {
+        assert!(idle.elapsed() < Duration::from_secs(5), "never idle");
+        std::thread::sleep(Duration::from_millis(2));
+    }
     handles
         .send(ControlMessage::Gate(Request::Arm(policy_info())))
         .unwrap();
