@@ -61,10 +61,7 @@ impl<'a> ArmControls<'a> {
     /// Draws the controls.
     pub fn ui(self, ui: &mut Ui) -> Response {
         let arm_reason = self.arm_disabled_reason();
-        let disarm_ok = matches!(
-            self.state,
-            GateState::Armed | GateState::Running | GateState::Holding
-        );
+        let disarm_ok = self.state.policy_engaged();
         let stop_ok = self.state != GateState::Disconnected;
         let state = self.state;
         let mut pressed = None;

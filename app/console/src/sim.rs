@@ -43,7 +43,7 @@ struct Reason(String);
 /// The simulator's own configuration, with the console's camera scale applied.
 pub fn simulator_config(config: &ConsoleConfig) -> Result<SimConfig, srt_sim::config::ConfigError> {
     let path: PathBuf = if config.console.simulator_config.as_os_str().is_empty() {
-        default_config_path()
+        default_config_path()?
     } else {
         config.console.simulator_config.clone()
     };

@@ -71,7 +71,7 @@ fn bad_input_is_a_clear_error() {
 
     let dir = std::env::temp_dir().join(format!("srt-bad-kinematics-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let real = srt_sim::dvrk_data::default_data_dir();
+    let real = srt_sim::dvrk_data::default_data_dir().unwrap();
     for f in ["LND.json", "ECM.json", "suj-simulated.json"] {
         std::fs::copy(real.join(f), dir.join(f)).unwrap();
     }

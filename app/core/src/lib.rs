@@ -8,10 +8,14 @@
 //! - [`execution`]: temporal ensembling, receding horizon, servo-rate interpolation;
 //! - [`safety`]: the safety gate the control loop drives every tick;
 //! - [`backend`] and [`camera`]: the traits robots and cameras implement;
-//! - [`time`]: timestamps and the injected clock.
+//! - [`time`]: timestamps and the injected clock;
+//! - [`assets`]: where the project's assets are;
+//! - [`toml_file`]: the load/parse/validate shape of the project's TOML files;
+//! - [`thread`]: named threads that run until asked to stop.
 //!
 //! This crate depends on no GUI, ONNX or ROS crate; a test in `tests/` enforces that.
 
+pub mod assets;
 pub mod backend;
 pub mod camera;
 pub mod execution;
@@ -20,4 +24,6 @@ pub mod normalization;
 pub mod representation;
 pub mod rotation6d;
 pub mod safety;
+pub mod thread;
 pub mod time;
+pub mod toml_file;

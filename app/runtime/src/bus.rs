@@ -9,9 +9,8 @@
 //! overwrites), the `try_` variants of [`Latest`] and [`CameraTimes::fill`].
 
 use std::collections::VecDeque;
-use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering, fence};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering, fence};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError, TryLockError};
-use std::thread::JoinHandle;
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use srt_core::backend::{ArmState, RobotState};
@@ -35,57 +34,7 @@ pub fn try_lock<T>(mutex: &Mutex<T>) -> Option<MutexGuard<'_, T>> {
     }
 }
 
-/// A named thread that runs until asked to stop: its stop flag and its handle. Stopping (or
-/// dropping) sets the flag and waits for it; every long-lived console thread is one.
-#[derive(Debug)]
-pub struct StoppableThread {
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
-}
-
-impl StoppableThread {
-    /// Starts `body` on a thread called `name`; `body` polls the flag it is given.
-    pub fn spawn(
-        name: &str,
-        body: impl FnOnce(&AtomicBool) + Send + 'static,
-    ) -> std::io::Result<StoppableThread> {
-        let stop = Arc::new(AtomicBool::new(false));
-        let flag = Arc::clone(&stop);
-        let thread = std::thread::Builder::new()
-            .name(name.to_owned())
-            .spawn(move || body(&flag))?;
-        Ok(StoppableThread {
-            stop,
-            thread: Some(thread),
-        })
-    }
-
-    /// Whether the thread has not been stopped yet.
-    pub fn is_running(&self) -> bool {
-        self.thread.is_some()
-    }
-
-    /// Whether the thread ended without being asked to.
-    pub fn ended_on_its_own(&self) -> bool {
-        self.thread.as_ref().is_some_and(JoinHandle::is_finished)
-            && !self.stop.load(Ordering::Relaxed)
-    }
-
-    /// Asks the thread to stop and waits for it.
-    pub fn stop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(thread) = self.thread.take() {
-            // A thread that panicked has already stopped; there is nothing more to do.
-            let _ = thread.join();
-        }
-    }
-}
-
-impl Drop for StoppableThread {
-    fn drop(&mut self) {
-        self.stop();
-    }
-}
+pub use srt_core::thread::StoppableThread;
 
 /// A one-value mailbox: `put` replaces whatever is unread.
 #[derive(Debug)]
@@ -771,6 +720,7 @@ pub fn index_of(camera: CameraId) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::sync::atomic::AtomicBool;
 
     #[test]
     fn latest_keeps_only_the_newest_and_counts_what_it_dropped() {

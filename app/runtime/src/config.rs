@@ -4,8 +4,10 @@
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+use srt_core::assets::{AssetRootError, asset_path};
 use srt_core::representation::ActionRepresentation;
 use srt_core::safety::{DeadmanSource, SafetyConfig};
+use srt_core::toml_file::{self, TomlFile, TomlFileError};
 
 use crate::factory::{BackendKind, TaskId};
 use thiserror::Error;
@@ -39,6 +41,24 @@ pub enum ConsoleConfigError {
         /// What is wrong.
         reason: String,
     },
+    /// The project's asset directory (holding the default file) was not found.
+    #[error(transparent)]
+    Assets(#[from] AssetRootError),
+}
+
+impl From<TomlFileError> for ConsoleConfigError {
+    fn from(e: TomlFileError) -> Self {
+        match e {
+            TomlFileError::Io { file, source } => ConsoleConfigError::Io {
+                file,
+                reason: source.to_string(),
+            },
+            TomlFileError::Parse { file, message } => ConsoleConfigError::Parse {
+                file,
+                reason: message,
+            },
+        }
+    }
 }
 
 /// `[console]`: what runs.
@@ -188,30 +208,29 @@ pub struct ConsoleConfig {
     pub cameras: CamerasSection,
 }
 
-/// The project's default console configuration file.
-pub fn default_config_path() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/config/console.toml")
+/// The project's default console configuration file (`config/console.toml` under the asset
+/// root).
+pub fn default_config_path() -> Result<PathBuf, AssetRootError> {
+    asset_path("config/console.toml")
+}
+
+impl TomlFile for ConsoleConfig {
+    type Error = ConsoleConfigError;
+
+    fn validate(&self, path: &Path) -> Result<(), ConsoleConfigError> {
+        ConsoleConfig::validate(self, path)
+    }
 }
 
 impl ConsoleConfig {
     /// Reads and checks a file.
     pub fn load(path: &Path) -> Result<ConsoleConfig, ConsoleConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConsoleConfigError::Io {
-            file: path.to_path_buf(),
-            reason: e.to_string(),
-        })?;
-        ConsoleConfig::parse(path, &text)
+        toml_file::load(path)
     }
 
     /// Parses and checks `text` (named `path` in errors).
     pub fn parse(path: &Path, text: &str) -> Result<ConsoleConfig, ConsoleConfigError> {
-        let config: ConsoleConfig =
-            toml::from_str(text).map_err(|e| ConsoleConfigError::Parse {
-                file: path.to_path_buf(),
-                reason: e.to_string().trim_end().to_owned(),
-            })?;
-        config.validate(path)?;
-        Ok(config)
+        toml_file::parse(path, text)
     }
 
     /// Checks ranges.
@@ -369,7 +388,7 @@ mod tests {
 
     #[test]
     fn the_project_default_file_parses_and_matches_the_built_in_defaults() {
-        let path = default_config_path();
+        let path = default_config_path().unwrap();
         let config = ConsoleConfig::load(&path).unwrap();
         assert_eq!(config, ConsoleConfig::default());
     }

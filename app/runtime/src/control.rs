@@ -582,10 +582,7 @@ impl ControlLoop {
             self.last_servo = None;
             self.gap = false;
         }
-        if !matches!(
-            output.state,
-            GateState::Armed | GateState::Running | GateState::Holding
-        ) {
+        if !output.state.policy_engaged() {
             self.running_time_s = 0.0;
             self.ramp = None;
             if self.executor.queued_chunks() > 0 {

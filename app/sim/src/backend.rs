@@ -15,11 +15,11 @@
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex, PoisonError};
-use std::thread::JoinHandle;
 use std::time::Duration;
 
 use srt_core::backend::{BackendError, RobotBackend, RobotCommand, RobotState};
 use srt_core::camera::{CameraError, CameraFrame, CameraId, CameraSource};
+use srt_core::thread::StoppableThread;
 use srt_core::time::{Clock, Timestamp};
 use srt_render::RendererOptions;
 
@@ -134,7 +134,6 @@ struct Shared {
     frames: [Mutex<Option<CameraFrame>>; 4],
     /// Why the cameras stopped, if they did.
     cameras_ended: Mutex<Option<String>>,
-    stop: AtomicBool,
     /// Why the thread ended, if it ended on its own.
     ended: Mutex<Option<String>>,
     overruns: AtomicU64,
@@ -185,8 +184,8 @@ impl std::fmt::Debug for SnapshotHandle {
 pub struct SimBackend {
     shared: Arc<Shared>,
     commands: SyncSender<RobotCommand>,
-    thread: Option<JoinHandle<()>>,
-    render_thread: Option<JoinHandle<()>>,
+    thread: StoppableThread,
+    render_thread: Option<StoppableThread>,
 }
 
 /// One simulated camera, reading the render thread's newest frame.
@@ -226,7 +225,6 @@ impl SimBackend {
             render_input: Mutex::new(None),
             frames: std::array::from_fn(|_| Mutex::new(None)),
             cameras_ended: Mutex::new(None),
-            stop: AtomicBool::new(false),
             ended: Mutex::new(None),
             overruns: AtomicU64::new(0),
             snapshot_requested: AtomicBool::new(false),
@@ -236,10 +234,10 @@ impl SimBackend {
             let render_shared = Arc::clone(&shared);
             let options = config.renderer;
             Some(
-                std::thread::Builder::new()
-                    .name("srt-sim-render".to_owned())
-                    .spawn(move || render_loop(options, &render_shared))
-                    .map_err(|e| BackendError::Disconnected {
+                StoppableThread::spawn("srt-sim-render", move |stop| {
+                    render_loop(options, &render_shared, stop);
+                })
+                .map_err(|e| BackendError::Disconnected {
                         backend: "simulator".to_owned(),
                         reason: format!("cannot start the camera thread: {e}"),
                     })?,
@@ -249,17 +247,17 @@ impl SimBackend {
             None
         };
         let thread_shared = Arc::clone(&shared);
-        let thread = std::thread::Builder::new()
-            .name("srt-sim".to_owned())
-            .spawn(move || run(core, &*clock, &receiver, &thread_shared, config))
-            .map_err(|e| BackendError::Disconnected {
+        let thread = StoppableThread::spawn("srt-sim", move |stop| {
+            run(core, &*clock, &receiver, &thread_shared, config, stop);
+        })
+        .map_err(|e| BackendError::Disconnected {
                 backend: "simulator".to_owned(),
                 reason: format!("cannot start the simulator thread: {e}"),
             })?;
         Ok(SimBackend {
             shared,
             commands,
-            thread: Some(thread),
+            thread,
             render_thread,
         })
     }
@@ -302,14 +300,16 @@ impl SimBackend {
     /// Stops the simulation thread, as if the robot had been switched off; afterwards
     /// `latest_state` reports a disconnection.
     pub fn stop(&mut self) {
-        self.shared.stop.store(true, Ordering::Relaxed);
-        if let Some(thread) = self.thread.take()
-            && thread.join().is_err()
-        {
+        // Both wind down together, as one switch-off.
+        self.thread.request_stop();
+        if let Some(thread) = &self.render_thread {
+            thread.request_stop();
+        }
+        if self.thread.stop() {
             *lock(&self.shared.ended) = Some("the simulator thread panicked".to_owned());
         }
-        if let Some(thread) = self.render_thread.take()
-            && thread.join().is_err()
+        if let Some(thread) = &mut self.render_thread
+            && thread.stop()
         {
             *lock(&self.shared.cameras_ended) = Some("the camera thread panicked".to_owned());
         }
@@ -333,6 +333,7 @@ fn run<C: SimulationCore>(
     commands: &Receiver<RobotCommand>,
     shared: &Shared,
     config: SimBackendConfig,
+    stop: &AtomicBool,
 ) {
     let step_s = core.step_s();
     let start = clock.now();
@@ -344,7 +345,7 @@ fn run<C: SimulationCore>(
         f64::INFINITY
     };
     let mut next_capture_s = 0.0;
-    while !shared.stop.load(Ordering::Relaxed) {
+    while !stop.load(Ordering::Relaxed) {
         while let Ok(command) = commands.try_recv() {
             // A refusal is already on the arm's error list for the next state.
             let _ = core.command(command);
@@ -382,7 +383,7 @@ fn run<C: SimulationCore>(
     *lock(&shared.ended) = Some("the simulator was stopped".to_owned());
 }
 
-fn render_loop(options: RendererOptions, shared: &Shared) {
+fn render_loop(options: RendererOptions, shared: &Shared, stop: &AtomicBool) {
     let mut renderer = match SimRenderer::new(options) {
         Ok(r) => r,
         Err(e) => {
@@ -391,7 +392,7 @@ fn render_loop(options: RendererOptions, shared: &Shared) {
         }
     };
     let mut sequence = 0;
-    while !shared.stop.load(Ordering::Relaxed) {
+    while !stop.load(Ordering::Relaxed) {
         let Some((input, captured_at)) = lock(&shared.render_input).take() else {
             std::thread::sleep(Duration::from_millis(1));
             continue;

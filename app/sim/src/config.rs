@@ -19,7 +19,9 @@
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+use srt_core::assets::{AssetRootError, asset_path};
 use srt_core::frames::Bimanual;
+use srt_core::toml_file::{self, TomlFile, TomlFileError};
 use thiserror::Error;
 
 use crate::cameras::CameraRigConfig;
@@ -55,6 +57,9 @@ pub enum ConfigError {
         /// What was expected.
         reason: String,
     },
+    /// The project's asset directory (holding the default file) was not found.
+    #[error(transparent)]
+    Assets(#[from] AssetRootError),
 }
 
 /// Partial overrides of an error preset: every field optional.
@@ -176,35 +181,48 @@ pub struct SimConfig {
     pub cameras: CameraRigConfig,
 }
 
-/// The project's default simulator configuration file.
-pub fn default_config_path() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/config/simulator.toml")
+/// The project's default simulator configuration file (`config/simulator.toml` under the
+/// asset root).
+pub fn default_config_path() -> Result<PathBuf, AssetRootError> {
+    asset_path("config/simulator.toml")
+}
+
+impl From<TomlFileError> for ConfigError {
+    fn from(e: TomlFileError) -> Self {
+        match e {
+            TomlFileError::Io { file, source } => ConfigError::Io {
+                file,
+                reason: source.to_string(),
+            },
+            TomlFileError::Parse { file, message } => ConfigError::Parse {
+                file,
+                reason: message,
+            },
+        }
+    }
+}
+
+impl TomlFile for SimConfig {
+    type Error = ConfigError;
+
+    fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        SimConfig::validate(self).map_err(|(field, reason)| ConfigError::Invalid {
+            file: path.to_path_buf(),
+            field,
+            reason,
+        })
+    }
 }
 
 impl SimConfig {
     /// Reads and validates a configuration file.
     pub fn load(path: &Path) -> Result<SimConfig, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
-            file: path.to_path_buf(),
-            reason: e.to_string(),
-        })?;
-        SimConfig::parse(path, &text)
+        toml_file::load(path)
     }
 
     /// Parses and validates `text` (named `path` in errors).
     pub fn parse(path: &Path, text: &str) -> Result<SimConfig, ConfigError> {
-        let config: SimConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            file: path.to_path_buf(),
-            reason: e.to_string().trim_end().to_owned(),
-        })?;
-        config
-            .validate()
-            .map_err(|(field, reason)| ConfigError::Invalid {
-                file: path.to_path_buf(),
-                field,
-                reason,
-            })?;
-        Ok(config)
+        toml_file::parse(path, text)
     }
 
     /// Checks ranges; on failure returns the dotted field and the reason.
@@ -240,7 +258,7 @@ mod tests {
 
     #[test]
     fn the_project_default_file_loads_and_matches_the_built_in_defaults() {
-        let config = SimConfig::load(&default_config_path()).unwrap();
+        let config = SimConfig::load(&default_config_path().unwrap()).unwrap();
         assert_eq!(config, SimConfig::default());
     }
 

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion};
 use serde_json::Value;
+use srt_core::assets::{AssetRootError, asset_path};
 use srt_core::frames::Pose;
 use thiserror::Error;
 
@@ -42,6 +43,9 @@ pub enum DataError {
         /// What was expected.
         reason: String,
     },
+    /// The project's asset directory (holding the default files) was not found.
+    #[error(transparent)]
+    Assets(#[from] AssetRootError),
 }
 
 /// Removes `//` and `/* */` comments outside string literals, keeping line breaks so that
@@ -375,9 +379,10 @@ pub struct DvrkData {
     pub suj_psm: [SujArmData; 2],
 }
 
-/// The directory of the project's copy of the dVRK data.
-pub fn default_data_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/kinematics/dvrk")
+/// The directory of the project's copy of the dVRK data (`kinematics/dvrk` under the asset
+/// root).
+pub fn default_data_dir() -> Result<PathBuf, AssetRootError> {
+    asset_path("kinematics/dvrk")
 }
 
 impl DvrkData {
@@ -392,7 +397,7 @@ impl DvrkData {
 
     /// Loads the project's copy (`assets/kinematics/dvrk`).
     pub fn load_default() -> Result<DvrkData, DataError> {
-        Self::load(&default_data_dir())
+        Self::load(&default_data_dir()?)
     }
 
     /// Parses the four files from text (for tests of malformed input).
@@ -519,7 +524,7 @@ mod tests {
     }
 
     fn files() -> [String; 4] {
-        let dir = default_data_dir();
+        let dir = default_data_dir().unwrap();
         ["PSM.json", "LND.json", "ECM.json", "suj-simulated.json"]
             .map(|f| std::fs::read_to_string(dir.join(f)).unwrap())
     }

@@ -3,6 +3,7 @@
 
 use std::path::PathBuf;
 
+use srt_core::toml_file::TomlFileError;
 use thiserror::Error;
 
 /// A bundle that cannot be used.
@@ -48,6 +49,18 @@ pub enum BundleError {
     /// ONNX Runtime itself is not available.
     #[error(transparent)]
     Runtime(#[from] crate::runtime::RuntimeError),
+}
+
+impl From<TomlFileError> for BundleError {
+    fn from(e: TomlFileError) -> Self {
+        match e {
+            TomlFileError::Io { file, source } => BundleError::Io { path: file, source },
+            TomlFileError::Parse { file, message } => BundleError::Parse {
+                path: file,
+                message,
+            },
+        }
+    }
 }
 
 impl BundleError {

@@ -53,12 +53,13 @@
 //! `global_cond` `[1, D]` → `noise` `[1, chunk, 20]`) and a `[scheduler]` table.
 
 use std::collections::BTreeSet;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 use srt_core::camera::CameraId;
 use srt_core::normalization::ActionStats;
 use srt_core::representation::{ACTION_DIM, ActionRepresentation};
+use srt_core::toml_file::{self, TomlFile};
 
 use crate::error::BundleError;
 
@@ -390,25 +391,23 @@ pub(crate) fn shape_text(shape: &[i64]) -> String {
     format!("[{}]", dims.join(", "))
 }
 
+impl TomlFile for Manifest {
+    type Error = BundleError;
+
+    fn validate(&self, path: &Path) -> Result<(), BundleError> {
+        Manifest::validate(self, path)
+    }
+}
+
 impl Manifest {
     /// Parses `text` (read from `path`, which only labels errors) and validates it.
     pub fn parse(text: &str, path: &Path) -> Result<Manifest, BundleError> {
-        let manifest: Manifest = toml::from_str(text).map_err(|e| BundleError::Parse {
-            path: path.to_path_buf(),
-            message: e.to_string().trim_end().to_owned(),
-        })?;
-        manifest.validate(path)?;
-        Ok(manifest)
+        toml_file::parse(path, text)
     }
 
     /// Reads and validates `dir/manifest.toml`.
     pub fn load(dir: &Path) -> Result<Manifest, BundleError> {
-        let path: PathBuf = dir.join(MANIFEST_FILE);
-        let text = std::fs::read_to_string(&path).map_err(|source| BundleError::Io {
-            path: path.clone(),
-            source,
-        })?;
-        Manifest::parse(&text, &path)
+        toml_file::load(&dir.join(MANIFEST_FILE))
     }
 
     /// The statistics, typed (valid after [`Manifest::validate`]).

@@ -151,7 +151,7 @@ pub enum RuntimeError {
 
 /// The project root as built (policies/runtime's grandparent), for the `.venv` lookup.
 fn built_project_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("..")
+    srt_core::assets::source_tree_dir()
 }
 
 /// The project-local environments, in the order they are searched for `provider`.

@@ -79,7 +79,7 @@ pub fn resolve(path: &Path) -> PathBuf {
     if path.is_absolute() || path.exists() {
         return path.to_path_buf();
     }
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let root = srt_core::assets::source_tree_dir();
     let candidate = root.join(path);
     if candidate.exists() {
         candidate
@@ -90,7 +90,10 @@ pub fn resolve(path: &Path) -> PathBuf {
 
 /// The configuration file with the flags on top, checked (the task against the backend).
 pub fn load_config(args: &ConsoleArgs) -> Result<ConsoleConfig> {
-    let path = args.config.clone().unwrap_or_else(default_config_path);
+    let path = match &args.config {
+        Some(path) => path.clone(),
+        None => default_config_path()?,
+    };
     let mut config = ConsoleConfig::load(&path)?;
     let c = &mut config;
     if let Some(t) = &args.task {

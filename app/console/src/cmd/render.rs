@@ -59,7 +59,10 @@ fn write_png(path: &Path, frame: &CameraFrame) -> Result<()> {
 
 /// Runs the command.
 pub fn run(args: &RenderArgs) -> Result<()> {
-    let config_path = args.config.clone().unwrap_or_else(default_config_path);
+    let config_path = match &args.config {
+        Some(path) => path.clone(),
+        None => default_config_path()?,
+    };
     let config = SimConfig::load(&config_path)?;
     let tasks: Vec<Task> = if args.task == "all" {
         Task::ALL.to_vec()

@@ -33,7 +33,10 @@ pub struct RepeatabilityArgs {
 
 /// Runs the experiment and prints its report.
 pub fn run(args: &RepeatabilityArgs) -> Result<()> {
-    let dir = args.kinematics.clone().unwrap_or_else(default_data_dir);
+    let dir = match &args.kinematics {
+        Some(dir) => dir.clone(),
+        None => default_data_dir()?,
+    };
     let data = DvrkData::load(&dir)
         .with_context(|| format!("loading the dVRK kinematics from {}", dir.display()))?;
     let config = RepeatabilityConfig {

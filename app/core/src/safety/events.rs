@@ -545,3 +545,22 @@ impl fmt::Display for SafetyEvent {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::GateState;
+
+    /// Armed, Running and Holding are the states in which a policy is engaged (and DISARM
+    /// applies); the rule is spelled out here once, independently of the method.
+    #[test]
+    fn a_policy_is_engaged_exactly_while_armed_running_or_holding() {
+        let engaged: Vec<GateState> = GateState::ALL
+            .into_iter()
+            .filter(|s| s.policy_engaged())
+            .collect();
+        assert_eq!(
+            engaged,
+            [GateState::Armed, GateState::Running, GateState::Holding]
+        );
+    }
+}

@@ -663,22 +663,18 @@ impl SafetyGate {
                 self.released_since_hold = [true; DeadmanSource::ALL.len()];
                 self.set_state(now, GateState::Armed);
             }
-            Request::Disarm => match self.state {
-                GateState::Armed | GateState::Running | GateState::Holding => {
+            Request::Disarm => {
+                if self.state.policy_engaged() {
                     if self.state == GateState::Running {
                         *command = self.hold_command(input);
                     }
                     self.policy = None;
                     self.log(now, EventKind::Disarmed);
                     self.set_state(now, GateState::Idle);
-                }
-                GateState::Idle
-                | GateState::Disconnected
-                | GateState::Teleop
-                | GateState::Fault => {
+                } else {
                     ignored(self, format!("nothing is armed ({})", self.state));
                 }
-            },
+            }
             Request::AcknowledgeFault => {
                 if self.state == GateState::Fault {
                     self.fault = None;

@@ -2,6 +2,8 @@
 
 use std::path::PathBuf;
 
+use srt_core::assets::AssetRootError;
+use srt_core::toml_file::TomlFileError;
 use thiserror::Error;
 
 /// What was wrong with a scene or task file (or with a scene built from one).
@@ -38,4 +40,19 @@ pub enum SceneError {
     /// in the limits checked here).
     #[error("building the scene: {0}")]
     Build(String),
+    /// The project's asset directory (holding the default files) was not found.
+    #[error(transparent)]
+    Assets(#[from] AssetRootError),
+}
+
+impl From<TomlFileError> for SceneError {
+    fn from(e: TomlFileError) -> Self {
+        match e {
+            TomlFileError::Io { file, source } => SceneError::Io {
+                file,
+                reason: source.to_string(),
+            },
+            TomlFileError::Parse { file, message } => SceneError::Parse { file, message },
+        }
+    }
 }

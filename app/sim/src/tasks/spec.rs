@@ -4,7 +4,9 @@
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+use srt_core::assets::{AssetRootError, asset_path};
 use srt_core::frames::ArmId;
+use srt_core::toml_file::{self, TomlFile};
 
 use super::Task;
 use super::motion::uniform;
@@ -151,34 +153,33 @@ impl Default for ExpertSpec {
     }
 }
 
-/// Where the project's task files are.
-pub fn default_scene_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/scenes")
+/// Where the project's task files are (`scenes/` under the asset root).
+pub fn default_scene_dir() -> Result<PathBuf, AssetRootError> {
+    asset_path("scenes")
+}
+
+impl TomlFile for TaskSpec {
+    type Error = SceneError;
+
+    fn validate(&self, path: &Path) -> Result<(), SceneError> {
+        TaskSpec::validate(self, path)
+    }
 }
 
 impl TaskSpec {
     /// Reads and checks a task file.
     pub fn load(path: &Path) -> Result<TaskSpec, SceneError> {
-        let text = std::fs::read_to_string(path).map_err(|e| SceneError::Io {
-            file: path.to_path_buf(),
-            reason: e.to_string(),
-        })?;
-        TaskSpec::parse(path, &text)
+        toml_file::load(path)
     }
 
     /// Parses and checks the text of a task file; `path` names it in errors.
     pub fn parse(path: &Path, text: &str) -> Result<TaskSpec, SceneError> {
-        let spec: TaskSpec = toml::from_str(text).map_err(|e| SceneError::Parse {
-            file: path.to_path_buf(),
-            message: e.to_string().trim_end().to_owned(),
-        })?;
-        spec.validate(path)?;
-        Ok(spec)
+        toml_file::parse(path, text)
     }
 
     /// The project's file for `task` (`assets/scenes/<id>.toml`).
     pub fn default_for(task: Task) -> Result<TaskSpec, SceneError> {
-        TaskSpec::load(&default_scene_dir().join(format!("{}.toml", task.id())))
+        TaskSpec::load(&default_scene_dir()?.join(format!("{}.toml", task.id())))
     }
 
     /// Range checks; errors name `path` and the field.
