@@ -239,6 +239,10 @@ mod tests {
         }
         .find()
         .unwrap();
-        assert!(root.join("config/console.toml").is_file(), "{}", root.display());
+        assert!(
+            root.join("config/console.toml").is_file(),
+            "{}",
+            root.display()
+        );
     }
 }

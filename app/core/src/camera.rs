@@ -10,6 +10,80 @@ use thiserror::Error;
 use crate::frames::Pose;
 use crate::time::Timestamp;
 
+/// One value per camera, indexed by [`CameraId`] and iterated in [`CameraId::ALL`] order:
+/// what an array of four indexed by hand would be, without the indices.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash)]
+pub struct PerCamera<T>([T; CameraId::ALL.len()]);
+
+impl<T> PerCamera<T> {
+    /// Each camera's value from `f`, called in [`CameraId::ALL`] order.
+    pub fn from_fn(mut f: impl FnMut(CameraId) -> T) -> PerCamera<T> {
+        PerCamera(CameraId::ALL.map(&mut f))
+    }
+
+    /// The values as an array in [`CameraId::ALL`] order.
+    pub const fn from_array(values: [T; CameraId::ALL.len()]) -> PerCamera<T> {
+        PerCamera(values)
+    }
+
+    /// Every camera with its value, in [`CameraId::ALL`] order.
+    pub fn iter(&self) -> impl Iterator<Item = (CameraId, &T)> {
+        CameraId::ALL.into_iter().zip(&self.0)
+    }
+
+    /// Every camera with its value, mutably, in [`CameraId::ALL`] order.
+    pub fn iter_mut(&mut self) -> impl Iterator<Item = (CameraId, &mut T)> {
+        CameraId::ALL.into_iter().zip(&mut self.0)
+    }
+
+    /// The values alone, in [`CameraId::ALL`] order.
+    pub fn values(&self) -> impl Iterator<Item = &T> {
+        self.0.iter()
+    }
+
+    /// The values as a slice in [`CameraId::ALL`] order (for APIs taking any set of cameras).
+    pub fn as_slice(&self) -> &[T] {
+        &self.0
+    }
+
+    /// Each value mapped through `f`, which also gets the camera.
+    pub fn map<U>(self, mut f: impl FnMut(CameraId, T) -> U) -> PerCamera<U> {
+        // `map` visits the values in order, so the i-th is `CameraId::ALL[i]`.
+        let mut i = 0;
+        PerCamera(self.0.map(|value| {
+            let camera = CameraId::ALL[i];
+            i += 1;
+            f(camera, value)
+        }))
+    }
+}
+
+impl<T> std::ops::Index<CameraId> for PerCamera<T> {
+    type Output = T;
+
+    fn index(&self, camera: CameraId) -> &T {
+        &self.0[camera.index()]
+    }
+}
+
+impl<T> std::ops::IndexMut<CameraId> for PerCamera<T> {
+    fn index_mut(&mut self, camera: CameraId) -> &mut T {
+        &mut self.0[camera.index()]
+    }
+}
+
+impl<T> IntoIterator for PerCamera<T> {
+    type Item = (CameraId, T);
+    type IntoIter = std::iter::Zip<
+        std::array::IntoIter<CameraId, { CameraId::ALL.len() }>,
+        std::array::IntoIter<T, { CameraId::ALL.len() }>,
+    >;
+
+    fn into_iter(self) -> Self::IntoIter {
+        CameraId::ALL.into_iter().zip(self.0)
+    }
+}
+
 /// The paper's four cameras.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -32,6 +106,16 @@ impl CameraId {
         CameraId::WristPsm1,
         CameraId::WristPsm2,
     ];
+
+    /// This camera's position in [`CameraId::ALL`].
+    pub const fn index(self) -> usize {
+        match self {
+            CameraId::EndoscopeLeft => 0,
+            CameraId::EndoscopeRight => 1,
+            CameraId::WristPsm1 => 2,
+            CameraId::WristPsm2 => 3,
+        }
+    }
 
     /// The LeRobot dataset feature name (`observation.images.endoscope.left`, …).
     pub const fn feature_name(self) -> &'static str {
@@ -216,6 +300,43 @@ pub trait CameraSource: Send {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn camera_index_is_the_position_in_all() {
+        for (i, camera) in CameraId::ALL.into_iter().enumerate() {
+            assert_eq!(camera.index(), i, "{camera:?}");
+        }
+    }
+
+    #[test]
+    fn per_camera_indexes_iterates_and_maps_by_camera() {
+        let mut names = PerCamera::from_fn(CameraId::label);
+        assert_eq!(names[CameraId::WristPsm1], "Wrist PSM1");
+        names[CameraId::EndoscopeRight] = "right";
+        let seen: Vec<(CameraId, &str)> = names.iter().map(|(c, n)| (c, *n)).collect();
+        assert_eq!(
+            seen,
+            [
+                (CameraId::EndoscopeLeft, "Endoscope left"),
+                (CameraId::EndoscopeRight, "right"),
+                (CameraId::WristPsm1, "Wrist PSM1"),
+                (CameraId::WristPsm2, "Wrist PSM2"),
+            ]
+        );
+        let lengths = names.map(|camera, name| (camera, name.len()));
+        for (camera, (inner, len)) in lengths {
+            assert_eq!(camera, inner);
+            assert_eq!(len, lengths[camera].1);
+        }
+        let mut counts = PerCamera::<u32>::default();
+        for (_, n) in counts.iter_mut() {
+            *n += 1;
+        }
+        counts[CameraId::WristPsm2] += 1;
+        assert_eq!(counts, PerCamera::from_array([1, 1, 1, 2]));
+        assert_eq!(counts.values().sum::<u32>(), 5);
+        assert_eq!(counts.as_slice(), &[1, 1, 1, 2]);
+    }
 
     #[test]
     fn projection_follows_the_pinhole_model() {

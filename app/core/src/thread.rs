@@ -53,7 +53,9 @@ impl StoppableThread {
     pub fn stop(&mut self) -> bool {
         self.request_stop();
         // A thread that panicked has already stopped; the caller decides what that means.
-        self.thread.take().is_some_and(|thread| thread.join().is_err())
+        self.thread
+            .take()
+            .is_some_and(|thread| thread.join().is_err())
     }
 }
 

@@ -112,7 +112,10 @@ mod tests {
             matches!(&err, LimitsError::File(TomlFileError::Io { file, .. }) if file == path),
             "{err}"
         );
-        assert!(err.to_string().contains("/nonexistent/limits.toml"), "{err}");
+        assert!(
+            err.to_string().contains("/nonexistent/limits.toml"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -123,7 +126,11 @@ mod tests {
         };
         assert_eq!(file, Path::new("l.toml"));
         assert!(message.contains("speed"), "{message}");
-        assert_eq!(message.trim_end(), message, "trailing white space is trimmed");
+        assert_eq!(
+            message.trim_end(),
+            message,
+            "trailing white space is trimmed"
+        );
     }
 
     #[test]

@@ -14,7 +14,7 @@ use std::sync::{Arc, Mutex, MutexGuard, PoisonError, TryLockError};
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use srt_core::backend::{ArmState, RobotState};
-use srt_core::camera::CameraId;
+use srt_core::camera::{CameraId, PerCamera};
 use srt_core::frames::{ArmId, Bimanual, Pose, pose_from_parts};
 use srt_core::time::Timestamp;
 
@@ -122,9 +122,8 @@ impl<T: Clone> Latest<T> {
 /// control loop every tick without a lock.
 #[derive(Debug, Default)]
 pub struct CameraTimes {
-    /// Nanoseconds on the console clock, plus one (0 means no frame yet), in
-    /// [`CameraId::ALL`] order.
-    nanos_plus_one: [AtomicU64; CAMERA_COUNT],
+    /// Nanoseconds on the console clock, plus one (0 means no frame yet).
+    nanos_plus_one: PerCamera<AtomicU64>,
 }
 
 /// How many cameras there are ([`CameraId::ALL`]): the size of [`CameraTimes::fill`]'s buffer.
@@ -133,12 +132,12 @@ pub const CAMERA_COUNT: usize = CameraId::ALL.len();
 impl CameraTimes {
     /// Records a frame of `camera` captured at `at`.
     pub fn record(&self, camera: CameraId, at: Timestamp) {
-        self.nanos_plus_one[index_of(camera)].store(at.as_nanos() + 1, Ordering::Release);
+        self.nanos_plus_one[camera].store(at.as_nanos() + 1, Ordering::Release);
     }
 
     /// The newest capture time of `camera`.
     pub fn get(&self, camera: CameraId) -> Option<Timestamp> {
-        match self.nanos_plus_one[index_of(camera)].load(Ordering::Acquire) {
+        match self.nanos_plus_one[camera].load(Ordering::Acquire) {
             0 => None,
             n => Some(Timestamp::from_nanos(n - 1)),
         }
@@ -710,11 +709,6 @@ pub fn quantile(values: impl IntoIterator<Item = f64>, q: f64) -> f64 {
     sorted.sort_by(f64::total_cmp);
     let i = ((sorted.len() - 1) as f64 * q.clamp(0.0, 1.0)).round() as usize;
     sorted[i.min(sorted.len() - 1)]
-}
-
-/// A camera's position in [`CameraId::ALL`].
-pub fn index_of(camera: CameraId) -> usize {
-    CameraId::ALL.iter().position(|c| *c == camera).unwrap_or(0)
 }
 
 #[cfg(test)]

@@ -6,10 +6,10 @@ use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use srt_core::camera::{CameraFrame, CameraId, CameraSource};
+use srt_core::camera::{CameraFrame, CameraId, CameraSource, PerCamera};
 use srt_core::time::{Clock, Timestamp};
 
-use crate::bus::{CameraTimes, StoppableThread, index_of, lock};
+use crate::bus::{CameraTimes, StoppableThread, lock};
 
 /// One feed as the GUI and inference see it.
 #[derive(Debug, Clone, Default)]
@@ -26,25 +26,25 @@ pub struct FeedState {
     pub refused: u64,
 }
 
-/// The newest state of every feed, in [`CameraId::ALL`] order.
+/// The newest state of every feed.
 #[derive(Debug, Default)]
 pub struct Feeds {
-    feeds: [Mutex<FeedState>; 4],
+    feeds: PerCamera<Mutex<FeedState>>,
 }
 
 impl Feeds {
     /// A copy of one feed's state (frames share their pixels).
     pub fn get(&self, camera: CameraId) -> FeedState {
-        lock(&self.feeds[index_of(camera)]).clone()
+        lock(&self.feeds[camera]).clone()
     }
 
     /// The newest frame of `camera`.
     pub fn frame(&self, camera: CameraId) -> Option<CameraFrame> {
-        lock(&self.feeds[index_of(camera)]).frame.clone()
+        lock(&self.feeds[camera]).frame.clone()
     }
 
     fn update(&self, camera: CameraId, f: impl FnOnce(&mut FeedState)) {
-        f(&mut lock(&self.feeds[index_of(camera)]));
+        f(&mut lock(&self.feeds[camera]));
     }
 }
 

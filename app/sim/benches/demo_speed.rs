@@ -67,7 +67,7 @@ fn main() {
                     .render(
                         &sim.scene().visuals(),
                         &robot.world_from_workspace(),
-                        &camera_views(robot, &rig),
+                        camera_views(robot, &rig).as_slice(),
                         Timestamp::from_secs_f64(sim.time_s()),
                         0,
                     )

@@ -23,7 +23,7 @@ fn render(renderer: &mut SimRenderer, sim: &Simulator, rig: &CameraRigConfig) ->
         .render(
             &sim.scene().visuals(),
             &robot.world_from_workspace(),
-            &camera_views(robot, rig),
+            camera_views(robot, rig).as_slice(),
             Timestamp::from_secs_f64(sim.time_s()),
             0,
         )

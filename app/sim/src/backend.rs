@@ -18,7 +18,7 @@ use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
 
 use srt_core::backend::{BackendError, RobotBackend, RobotCommand, RobotState};
-use srt_core::camera::{CameraError, CameraFrame, CameraId, CameraSource};
+use srt_core::camera::{CameraError, CameraFrame, CameraId, CameraSource, PerCamera};
 use srt_core::thread::StoppableThread;
 use srt_core::time::{Clock, Timestamp};
 use srt_render::RendererOptions;
@@ -130,8 +130,8 @@ struct Shared {
     latest: Mutex<Option<RobotState>>,
     /// The newest scene capture waiting for the renderer, with its capture time.
     render_input: Mutex<Option<(RenderInput, Timestamp)>>,
-    /// The newest rendered frame of each camera, in [`CameraId::ALL`] order.
-    frames: [Mutex<Option<CameraFrame>>; 4],
+    /// The newest rendered frame of each camera.
+    frames: PerCamera<Mutex<Option<CameraFrame>>>,
     /// Why the cameras stopped, if they did.
     cameras_ended: Mutex<Option<String>>,
     /// Why the thread ended, if it ended on its own.
@@ -191,8 +191,6 @@ pub struct SimBackend {
 /// One simulated camera, reading the render thread's newest frame.
 pub struct SimCamera {
     camera: CameraId,
-    /// Its slot in [`CameraId::ALL`] order.
-    index: usize,
     shared: Arc<Shared>,
 }
 
@@ -208,7 +206,7 @@ impl CameraSource for SimCamera {
                 reason,
             });
         }
-        Ok(lock(&self.shared.frames[self.index]).take())
+        Ok(lock(&self.shared.frames[self.camera]).take())
     }
 }
 
@@ -223,7 +221,7 @@ impl SimBackend {
         let shared = Arc::new(Shared {
             latest: Mutex::new(None),
             render_input: Mutex::new(None),
-            frames: std::array::from_fn(|_| Mutex::new(None)),
+            frames: PerCamera::default(),
             cameras_ended: Mutex::new(None),
             ended: Mutex::new(None),
             overruns: AtomicU64::new(0),
@@ -238,9 +236,9 @@ impl SimBackend {
                     render_loop(options, &render_shared, stop);
                 })
                 .map_err(|e| BackendError::Disconnected {
-                        backend: "simulator".to_owned(),
-                        reason: format!("cannot start the camera thread: {e}"),
-                    })?,
+                    backend: "simulator".to_owned(),
+                    reason: format!("cannot start the camera thread: {e}"),
+                })?,
             )
         } else {
             *lock(&shared.cameras_ended) = Some("this simulation renders no cameras".to_owned());
@@ -251,9 +249,9 @@ impl SimBackend {
             run(core, &*clock, &receiver, &thread_shared, config, stop);
         })
         .map_err(|e| BackendError::Disconnected {
-                backend: "simulator".to_owned(),
-                reason: format!("cannot start the simulator thread: {e}"),
-            })?;
+            backend: "simulator".to_owned(),
+            reason: format!("cannot start the simulator thread: {e}"),
+        })?;
         Ok(SimBackend {
             shared,
             commands,
@@ -265,11 +263,9 @@ impl SimBackend {
     /// The four cameras, in [`CameraId::ALL`] order.
     pub fn cameras(&self) -> Vec<SimCamera> {
         CameraId::ALL
-            .iter()
-            .enumerate()
-            .map(|(index, camera)| SimCamera {
-                camera: *camera,
-                index,
+            .into_iter()
+            .map(|camera| SimCamera {
+                camera,
                 shared: Arc::clone(&self.shared),
             })
             .collect()
@@ -400,13 +396,14 @@ fn render_loop(options: RendererOptions, shared: &Shared, stop: &AtomicBool) {
         match renderer.render(
             &input.visuals,
             &input.world_from_workspace,
-            &input.views,
+            input.views.as_slice(),
             captured_at,
             sequence,
         ) {
             Ok(frames) => {
-                for (slot, frame) in shared.frames.iter().zip(frames) {
-                    *lock(slot) = Some(frame);
+                for frame in frames {
+                    let camera = frame.camera;
+                    *lock(&shared.frames[camera]) = Some(frame);
                 }
                 sequence += 1;
             }

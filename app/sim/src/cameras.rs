@@ -5,7 +5,7 @@
 
 use nalgebra::{Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
-use srt_core::camera::{CameraId, PinholeIntrinsics};
+use srt_core::camera::{CameraId, PerCamera, PinholeIntrinsics};
 use srt_core::frames::{ArmId, Pose};
 
 use crate::robot::SimRobot;
@@ -138,12 +138,12 @@ pub struct CameraView {
     pub intrinsics: PinholeIntrinsics,
 }
 
-/// All four cameras of `robot`, in [`CameraId::ALL`] order.
-pub fn camera_views(robot: &SimRobot, rig: &CameraRigConfig) -> [CameraView; 4] {
+/// All four cameras of `robot`.
+pub fn camera_views(robot: &SimRobot, rig: &CameraRigConfig) -> PerCamera<CameraView> {
     let world_from_left = robot.true_world_from_camera();
     let left_from_right = robot.model().left_from_right_camera();
     let shaft_from_camera = rig.shaft_from_wrist_camera();
-    CameraId::ALL.map(|camera| {
+    PerCamera::from_fn(|camera| {
         let (world_from_camera, endoscope_from_camera) = match camera {
             CameraId::EndoscopeLeft => (world_from_left, Pose::identity()),
             CameraId::EndoscopeRight => (world_from_left * left_from_right, left_from_right),
@@ -196,7 +196,7 @@ mod tests {
         for arm in ArmId::ALL {
             // A point 5 mm along the jaws from the hinge.
             let jaw = r.true_world_from_tool(arm) * Point3::new(0.0, 0.0, 0.005);
-            for view in &views[..2] {
+            for view in [CameraId::EndoscopeLeft, CameraId::EndoscopeRight].map(|c| &views[c]) {
                 let px = project(view, jaw).unwrap();
                 let (w, h) = rig.endoscope_px;
                 assert!(
@@ -205,7 +205,10 @@ mod tests {
                     view.camera
                 );
             }
-            let wrist = &views[2 + arm.index()];
+            let wrist = &views[match arm {
+                ArmId::Psm1 => CameraId::WristPsm1,
+                ArmId::Psm2 => CameraId::WristPsm2,
+            }];
             let px = project(wrist, jaw).unwrap();
             let (w, h) = rig.wrist_px;
             // Near the middle of its own wrist image.
@@ -220,12 +223,12 @@ mod tests {
         }
         // PSM1 on the right of the left image, PSM2 on the left.
         let p1 = project(
-            &views[0],
+            &views[CameraId::EndoscopeLeft],
             r.true_world_from_tool(ArmId::Psm1) * Point3::origin(),
         )
         .unwrap();
         let p2 = project(
-            &views[0],
+            &views[CameraId::EndoscopeLeft],
             r.true_world_from_tool(ArmId::Psm2) * Point3::origin(),
         )
         .unwrap();
@@ -237,10 +240,10 @@ mod tests {
         let r = robot(ErrorPreset::Ideal);
         let views = camera_views(&r, &CameraRigConfig::default());
         let p = r.true_world_from_tool(ArmId::Psm1) * Point3::origin();
-        let depth = (views[0].world_from_camera.inverse() * p).z;
-        let left = project(&views[0], p).unwrap();
-        let right = project(&views[1], p).unwrap();
-        let expected = views[0].intrinsics.fx_px * 0.005 / depth;
+        let depth = (views[CameraId::EndoscopeLeft].world_from_camera.inverse() * p).z;
+        let left = project(&views[CameraId::EndoscopeLeft], p).unwrap();
+        let right = project(&views[CameraId::EndoscopeRight], p).unwrap();
+        let expected = views[CameraId::EndoscopeLeft].intrinsics.fx_px * 0.005 / depth;
         assert!(
             (left.x - right.x - expected).abs() < 1e-6,
             "{} vs {expected}",
@@ -253,7 +256,7 @@ mod tests {
     fn reported_extrinsics_of_the_wrist_cameras_are_off_by_the_kinematic_error_only() {
         let ideal = robot(ErrorPreset::Ideal);
         let views = camera_views(&ideal, &CameraRigConfig::default());
-        for view in &views {
+        for view in views.values() {
             let truth = ideal.true_world_from_camera().inverse() * view.world_from_camera;
             assert!(
                 (truth.translation.vector - view.endoscope_from_camera.translation.vector).norm()
@@ -262,9 +265,14 @@ mod tests {
         }
         let real = robot(ErrorPreset::Realistic);
         let views = camera_views(&real, &CameraRigConfig::default());
-        let truth = real.true_world_from_camera().inverse() * views[2].world_from_camera;
-        let error =
-            (truth.translation.vector - views[2].endoscope_from_camera.translation.vector).norm();
+        let truth =
+            real.true_world_from_camera().inverse() * views[CameraId::WristPsm1].world_from_camera;
+        let error = (truth.translation.vector
+            - views[CameraId::WristPsm1]
+                .endoscope_from_camera
+                .translation
+                .vector)
+            .norm();
         assert!(error > 1e-4 && error < 0.05, "{error}");
     }
 

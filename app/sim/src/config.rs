@@ -244,7 +244,7 @@ impl SimConfig {
 }
 
 /// `"name must …"` → (`prefix.name`, `"must …"`).
-fn split(prefix: &str, message: &str) -> (String, String) {
+pub(crate) fn split(prefix: &str, message: &str) -> (String, String) {
     match message.split_once(' ') {
         Some((field, rest)) => (format!("{prefix}.{field}"), rest.to_owned()),
         None => (prefix.to_owned(), message.to_owned()),

@@ -9,7 +9,7 @@
 use std::sync::Arc;
 
 use nalgebra::{Point3, Translation3};
-use srt_core::camera::{CameraFrame, PixelFormat};
+use srt_core::camera::{CameraFrame, PerCamera, PixelFormat};
 use srt_core::frames::Pose;
 use srt_core::time::Timestamp;
 use srt_render::{
@@ -83,7 +83,7 @@ pub struct RenderInput {
     /// The workspace in the world.
     pub world_from_workspace: Pose,
     /// The four cameras at that instant.
-    pub views: [CameraView; 4],
+    pub views: PerCamera<CameraView>,
 }
 
 /// The simulator's camera renderer.

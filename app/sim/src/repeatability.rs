@@ -16,13 +16,13 @@ use std::f64::consts::{PI, TAU};
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
-use srt_core::backend::{ArmCommand, RobotCommand};
+use srt_core::backend::{ArmCommand, BackendError, RobotCommand};
 use srt_core::frames::{ArmId, ArmTarget, Pose};
-use srt_core::representation::{ActionRepresentation, decode_arm, encode_arm};
+use srt_core::representation::{ActionErrorKind, ActionRepresentation, decode_arm, encode_arm};
 
 use crate::error_model::{ErrorPreset, SujArm};
 use crate::model::RobotModel;
-use crate::robot::{RobotConfig, SimRobot};
+use crate::robot::{RobotConfig, RobotError, SimRobot};
 
 /// The experiment's parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -147,7 +147,11 @@ const REPRESENTATIONS: [ActionRepresentation; 3] = [
 ];
 
 impl RepeatabilityConfig {
-    fn validate(&self) -> Result<(), String> {
+    fn validate(&self) -> Result<(), RepeatabilityError> {
+        let invalid = |field: String, reason: &str| RepeatabilityError::Config {
+            field,
+            reason: reason.to_owned(),
+        };
         let positive = [
             ("width_mm", self.width_mm),
             ("height_mm", self.height_mm),
@@ -156,21 +160,24 @@ impl RepeatabilityConfig {
         ];
         for (name, v) in positive {
             if !(v > 0.0) || !v.is_finite() {
-                return Err(format!("{name} must be positive and finite, got {v}"));
+                return Err(invalid(
+                    name.to_owned(),
+                    &format!("must be positive and finite, got {v}"),
+                ));
             }
         }
         if !self.roll_amplitude_deg.is_finite() {
-            return Err("roll_amplitude_deg is not finite".to_owned());
+            return Err(invalid("roll_amplitude_deg".to_owned(), "is not finite"));
         }
         if self.robots == 0 {
-            return Err("robots must be at least 1".to_owned());
+            return Err(invalid("robots".to_owned(), "must be at least 1"));
         }
         if self.chunk_steps == 0 {
-            return Err("chunk_steps must be at least 1".to_owned());
+            return Err(invalid("chunk_steps".to_owned(), "must be at least 1"));
         }
         for (i, shift) in self.shifts.iter().enumerate() {
             if shift.delta.iter().any(|d| !d.is_finite()) {
-                return Err(format!("shifts[{i}].delta is not finite"));
+                return Err(invalid(format!("shifts[{i}].delta"), "is not finite"));
             }
         }
         Ok(())
@@ -188,17 +195,15 @@ fn infinity_offset(config: &RepeatabilityConfig, t: f64) -> (Vector3<f64>, f64) 
     (Vector3::new(x, y, 0.0), roll)
 }
 
-fn command_all(robot: &mut SimRobot, targets: &[Pose; 2]) -> Result<(), String> {
+fn command_all(robot: &mut SimRobot, targets: &[Pose; 2]) -> Result<(), BackendError> {
     for (arm, target) in ArmId::ALL.into_iter().zip(targets) {
-        robot
-            .command(RobotCommand {
-                arm,
-                command: ArmCommand::ServoCp {
-                    camera_from_tool: *target,
-                    jaw_rad: 0.3,
-                },
-            })
-            .map_err(|e| e.to_string())?;
+        robot.command(RobotCommand {
+            arm,
+            command: ArmCommand::ServoCp {
+                camera_from_tool: *target,
+                jaw_rad: 0.3,
+            },
+        })?;
     }
     Ok(())
 }
@@ -227,15 +232,42 @@ struct RobotOutcome {
     steps: usize,
 }
 
+/// Why the experiment could not run.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum RepeatabilityError {
+    /// A configuration field is out of range.
+    #[error("{field} {reason}")]
+    Config {
+        /// The field (`width_mm`, `shifts[1].delta`).
+        field: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A robot refused its configuration, a set-up joint move or a placement.
+    #[error(transparent)]
+    Robot(#[from] RobotError),
+    /// A replayed action did not decode.
+    #[error("step {step}: {kind:?}")]
+    Decode {
+        /// The replay step.
+        step: usize,
+        /// What was wrong.
+        kind: ActionErrorKind,
+    },
+    /// A robot refused a motion command.
+    #[error(transparent)]
+    Command(#[from] BackendError),
+}
+
 /// Runs the experiment on `config.robots` robots built from `model`.
 pub fn run(
     model: &RobotModel,
     config: &RepeatabilityConfig,
-) -> Result<RepeatabilityReport, String> {
+) -> Result<RepeatabilityReport, RepeatabilityError> {
     config.validate()?;
     let outcomes = (0..config.robots as u64)
         .map(|i| run_one(model, config, config.seed.wrapping_add(i)))
-        .collect::<Result<Vec<_>, String>>()?;
+        .collect::<Result<Vec<_>, RepeatabilityError>>()?;
     let n = outcomes.len() as f64;
     let mut results = Vec::new();
     for (c, first) in outcomes[0].setups.iter().enumerate() {
@@ -276,7 +308,7 @@ fn run_one(
     model: &RobotModel,
     config: &RepeatabilityConfig,
     seed: u64,
-) -> Result<RobotOutcome, String> {
+) -> Result<RobotOutcome, RepeatabilityError> {
     let mut robot = SimRobot::new(model.clone(), RobotConfig::with_preset(config.preset, seed))?;
     robot.enable_and_home();
     let absolute_error_mm = ArmId::ALL.map(|arm| {
@@ -357,7 +389,7 @@ fn run_one(
                         &ArmTarget::new(recorded_step[i], 0.3),
                     );
                     targets[i] = decode_arm(representation, &anchors[i], &encoded)
-                        .map_err(|e| format!("step {k}: {e:?}"))?
+                        .map_err(|kind| RepeatabilityError::Decode { step: k, kind })?
                         .camera_from_tool;
                 }
                 command_all(&mut robot, &targets)?;

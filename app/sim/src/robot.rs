@@ -126,24 +126,62 @@ pub const TABLE_BELOW_CENTRE_M: f64 = 0.02;
 /// Largest jaw command accepted at all (beyond it the command is nonsense, not a clip), rad.
 const JAW_COMMAND_RANGE_RAD: f64 = std::f64::consts::PI;
 
+/// What the simulated robot refused: a configuration, a set-up joint move or a placement.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RobotError {
+    /// A configuration field is out of range.
+    #[error("{field} {reason}")]
+    Config {
+        /// The dotted field (`errors.suj_noise_std_m`, `ecm_q[2]`).
+        field: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A set-up joint value is not finite.
+    #[error("set-up joint {joint} is not finite")]
+    NonFiniteSuj {
+        /// Which set of set-up joints.
+        arm: SujArm,
+        /// The joint's index.
+        joint: usize,
+    },
+    /// Inverse kinematics cannot put the tool where asked.
+    #[error(
+        "{arm}: cannot place the tool there ({:.2} mm, {rotation_short_rad:.3} rad short)",
+        position_short_m * 1e3
+    )]
+    Unreachable {
+        /// The arm.
+        arm: ArmId,
+        /// How far the best solution's position is from the target, metres.
+        position_short_m: f64,
+        /// How far its orientation is, radians.
+        rotation_short_rad: f64,
+    },
+}
+
 impl SimRobot {
     /// A robot in the reference set-up, arms disabled and unhomed, resting at home.
-    pub fn new(model: RobotModel, config: RobotConfig) -> Result<SimRobot, String> {
-        config
-            .errors
-            .validate()
-            .map_err(|e| format!("errors.{e}"))?;
+    pub fn new(model: RobotModel, config: RobotConfig) -> Result<SimRobot, RobotError> {
+        let invalid = |field: String, reason: String| RobotError::Config { field, reason };
+        config.errors.validate().map_err(|e| {
+            let (field, reason) = crate::config::split("errors", &e);
+            invalid(field, reason)
+        })?;
         if !(config.step_s > 0.0) || config.step_s > 0.01 {
-            return Err(format!(
-                "step_s must be in (0, 0.01] s, got {}",
-                config.step_s
+            return Err(invalid(
+                "step_s".to_owned(),
+                format!("must be in (0, 0.01] s, got {}", config.step_s),
             ));
         }
         for (i, link) in model.ecm.links.iter().enumerate() {
             if !link.within_limits(config.ecm_q[i]) {
-                return Err(format!(
-                    "ecm_q[{i}] = {} is outside the ECM {} limits {:?}",
-                    config.ecm_q[i], link.name, link.limits
+                return Err(invalid(
+                    format!("ecm_q[{i}]"),
+                    format!(
+                        "= {} is outside the ECM {} limits {:?}",
+                        config.ecm_q[i], link.name, link.limits
+                    ),
                 ));
             }
         }
@@ -151,11 +189,12 @@ impl SimRobot {
             for (i, link) in model.psm.chain.links.iter().enumerate() {
                 let q = home[i];
                 if !link.within_limits(q) {
-                    return Err(format!(
-                        "psm_home_q.{}[{i}] = {q} is outside the PSM {} limits {:?}",
-                        arm.key(),
-                        link.name,
-                        link.limits
+                    return Err(invalid(
+                        format!("psm_home_q.{}[{i}]", arm.key()),
+                        format!(
+                            "= {q} is outside the PSM {} limits {:?}",
+                            link.name, link.limits
+                        ),
                     ));
                 }
             }
@@ -249,9 +288,9 @@ impl SimRobot {
 
     /// Moves a set of set-up joints to TRUE values `q` (the operator releases the brakes,
     /// moves the arm and re-engages them), and re-reads its potentiometers.
-    pub fn move_suj(&mut self, arm: SujArm, q: [f64; 6]) -> Result<(), String> {
-        if let Some(i) = q.iter().position(|x| !x.is_finite()) {
-            return Err(format!("set-up joint {i} is not finite"));
+    pub fn move_suj(&mut self, arm: SujArm, q: [f64; 6]) -> Result<(), RobotError> {
+        if let Some(joint) = q.iter().position(|x| !x.is_finite()) {
+            return Err(RobotError::NonFiniteSuj { arm, joint });
         }
         *self.suj_true.get_mut(arm) = q;
         *self.suj_reported.get_mut(arm) = self.errors.read_suj(arm, &q);
@@ -335,7 +374,11 @@ impl SimRobot {
 
     /// Ground truth placement: puts the tool's TRUE pose at `camera_from_tool` in the TRUE
     /// camera frame (as a person placing the instrument by hand before an experiment).
-    pub fn place_tool_true(&mut self, arm: ArmId, camera_from_tool: &Pose) -> Result<(), String> {
+    pub fn place_tool_true(
+        &mut self,
+        arm: ArmId,
+        camera_from_tool: &Pose,
+    ) -> Result<(), RobotError> {
         let rcm_from_tool = self
             .model
             .suj_psm
@@ -348,11 +391,11 @@ impl SimRobot {
         let seed = six(&psm.true_q());
         let solution = self.model.psm.inverse(&rcm_from_tool, &seed);
         if !solution.reached(1e-7, 1e-6) {
-            return Err(format!(
-                "{arm}: cannot place the tool there ({:.2} mm, {:.3} rad short)",
-                solution.position_error_m * 1e3,
-                solution.rotation_error_rad
-            ));
+            return Err(RobotError::Unreachable {
+                arm,
+                position_short_m: solution.position_error_m,
+                rotation_short_rad: solution.rotation_error_rad,
+            });
         }
         for (i, q) in solution.q.iter().enumerate() {
             psm.joints[i].place_output(*q);
@@ -519,6 +562,30 @@ mod tests {
         SimRobot::new(model, RobotConfig::with_preset(preset, 3)).unwrap()
     }
 
+    #[test]
+    fn bad_configurations_are_refused_naming_the_field() {
+        let model = RobotModel::from_data(&DvrkData::load_default().unwrap());
+        let mut config = RobotConfig::with_preset(ErrorPreset::Realistic, 3);
+        config.step_s = 0.5;
+        let e = SimRobot::new(model.clone(), config).err().unwrap();
+        assert!(
+            matches!(&e, RobotError::Config { field, .. } if field == "step_s"),
+            "{e}"
+        );
+        assert_eq!(e.to_string(), "step_s must be in (0, 0.01] s, got 0.5");
+        let mut config = RobotConfig::with_preset(ErrorPreset::Realistic, 3);
+        config.errors.suj_noise_std_m = -1.0;
+        let e = SimRobot::new(model, config).err().unwrap();
+        assert!(
+            matches!(&e, RobotError::Config { field, .. } if field == "errors.suj_noise_std_m"),
+            "{e}"
+        );
+        assert!(
+            e.to_string().starts_with("errors.suj_noise_std_m must be"),
+            "{e}"
+        );
+    }
+
     fn run(robot: &mut SimRobot, seconds: f64) {
         for _ in 0..(seconds / robot.config().step_s).round() as usize {
             robot.step();
@@ -647,7 +714,11 @@ mod tests {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         assert!(diff < 0.2f64.to_radians(), "noise only: {diff}");
-        assert!(r.move_suj(arm, [f64::NAN; 6]).is_err());
+        let mut q = [0.0; 6];
+        q[3] = f64::NAN;
+        let e = r.move_suj(arm, q).unwrap_err();
+        assert_eq!(e, RobotError::NonFiniteSuj { arm, joint: 3 });
+        assert_eq!(e.to_string(), "set-up joint 3 is not finite");
     }
 
     #[test]

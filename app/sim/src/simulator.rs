@@ -8,7 +8,7 @@ use thiserror::Error;
 
 use crate::dvrk_data::DvrkData;
 use crate::model::RobotModel;
-use crate::robot::{RobotConfig, SimRobot};
+use crate::robot::{RobotConfig, RobotError, SimRobot};
 use crate::scene::{Scene, SceneError, ToolState};
 use crate::tasks::{Expert, ExpertObservation, SuccessReport, TaskSpec, try_build_scene};
 
@@ -20,7 +20,7 @@ pub enum SimulatorError {
     Data(String),
     /// The robot configuration was refused.
     #[error("robot configuration: {0}")]
-    Robot(String),
+    Robot(RobotError),
     /// The scene could not be built.
     #[error(transparent)]
     Scene(#[from] SceneError),

@@ -31,7 +31,7 @@ fn render(sim: &Simulator, rig: &CameraRigConfig) -> Vec<CameraFrame> {
         .render(
             &sim.scene().visuals(),
             &robot.world_from_workspace(),
-            &camera_views(robot, rig),
+            camera_views(robot, rig).as_slice(),
             Timestamp::from_nanos(0),
             0,
         )
@@ -52,7 +52,7 @@ fn tools_and_pad_are_drawn_where_the_cameras_project_them() {
     let views = camera_views(sim.robot(), &rig);
     assert_eq!(frames.len(), 4);
     let world_from_workspace = sim.robot().world_from_workspace();
-    for (frame, view) in frames.iter().zip(&views).take(2) {
+    for (frame, view) in frames.iter().zip(views.values()).take(2) {
         assert_eq!((frame.width_px, frame.height_px), (320, 256));
         let camera_from_world = view.world_from_camera.inverse();
         // A point on each shaft, 1.5 cm behind the wrist: grey metal.

@@ -7,7 +7,7 @@
 use srt_sim::dvrk_data::DvrkData;
 use srt_sim::error_model::ErrorPreset;
 use srt_sim::model::RobotModel;
-use srt_sim::repeatability::{RepeatabilityConfig, run};
+use srt_sim::repeatability::{RepeatabilityConfig, RepeatabilityError, run};
 
 const CAMERA: usize = 0;
 const TOOL: usize = 1;
@@ -76,9 +76,13 @@ fn bad_parameters_are_refused_by_name() {
         duration_s: f64::NAN,
         ..RepeatabilityConfig::default()
     };
+    let e = run(&model(), &config).unwrap_err();
     assert!(
-        run(&model(), &config)
-            .unwrap_err()
-            .starts_with("duration_s")
+        matches!(&e, RepeatabilityError::Config { field, .. } if field == "duration_s"),
+        "{e}"
+    );
+    assert!(
+        e.to_string().starts_with("duration_s must be positive"),
+        "{e}"
     );
 }

@@ -262,8 +262,12 @@ fn visuals_include_the_instruments_after_a_step() {
 }
 
 fn file_text(task: Task) -> String {
-    std::fs::read_to_string(srt_sim::tasks::default_scene_dir().unwrap().join(format!("{}.toml", task.id())))
-        .unwrap()
+    std::fs::read_to_string(
+        srt_sim::tasks::default_scene_dir()
+            .unwrap()
+            .join(format!("{}.toml", task.id())),
+    )
+    .unwrap()
 }
 
 #[test]

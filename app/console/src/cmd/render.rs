@@ -87,7 +87,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         let frames = renderer.render(
             &sim.scene().visuals(),
             &robot.world_from_workspace(),
-            &camera_views(robot, &config.cameras),
+            camera_views(robot, &config.cameras).as_slice(),
             Timestamp::from_secs_f64(sim.time_s()),
             0,
         )?;

@@ -46,7 +46,6 @@ pub fn run(args: &RepeatabilityArgs) -> Result<()> {
         ..RepeatabilityConfig::default()
     };
     let report = repeatability::run(&RobotModel::from_data(&data), &config)
-        .map_err(anyhow::Error::msg)
         .context("running the repeatability experiment")?;
     let text = if args.json {
         serde_json::to_string_pretty(&report)?
