@@ -15,11 +15,11 @@
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex, PoisonError};
-use std::thread::JoinHandle;
 use std::time::Duration;
 
 use srt_core::backend::{BackendError, RobotBackend, RobotCommand, RobotState};
-use srt_core::camera::{CameraError, CameraFrame, CameraId, CameraSource};
+use srt_core::camera::{CameraError, CameraFrame, CameraId, CameraSource, PerCamera};
+use srt_core::thread::StoppableThread;
 use srt_core::time::{Clock, Timestamp};
 use srt_render::RendererOptions;
 
@@ -130,11 +130,10 @@ struct Shared {
     latest: Mutex<Option<RobotState>>,
     /// The newest scene capture waiting for the renderer, with its capture time.
     render_input: Mutex<Option<(RenderInput, Timestamp)>>,
-    /// The newest rendered frame of each camera, in [`CameraId::ALL`] order.
-    frames: [Mutex<Option<CameraFrame>>; 4],
+    /// The newest rendered frame of each camera.
+    frames: PerCamera<Mutex<Option<CameraFrame>>>,
     /// Why the cameras stopped, if they did.
     cameras_ended: Mutex<Option<String>>,
-    stop: AtomicBool,
     /// Why the thread ended, if it ended on its own.
     ended: Mutex<Option<String>>,
     overruns: AtomicU64,
@@ -185,15 +184,13 @@ impl std::fmt::Debug for SnapshotHandle {
 pub struct SimBackend {
     shared: Arc<Shared>,
     commands: SyncSender<RobotCommand>,
-    thread: Option<JoinHandle<()>>,
-    render_thread: Option<JoinHandle<()>>,
+    thread: StoppableThread,
+    render_thread: Option<StoppableThread>,
 }
 
 /// One simulated camera, reading the render thread's newest frame.
 pub struct SimCamera {
     camera: CameraId,
-    /// Its slot in [`CameraId::ALL`] order.
-    index: usize,
     shared: Arc<Shared>,
 }
 
@@ -209,7 +206,7 @@ impl CameraSource for SimCamera {
                 reason,
             });
         }
-        Ok(lock(&self.shared.frames[self.index]).take())
+        Ok(lock(&self.shared.frames[self.camera]).take())
     }
 }
 
@@ -224,9 +221,8 @@ impl SimBackend {
         let shared = Arc::new(Shared {
             latest: Mutex::new(None),
             render_input: Mutex::new(None),
-            frames: std::array::from_fn(|_| Mutex::new(None)),
+            frames: PerCamera::default(),
             cameras_ended: Mutex::new(None),
-            stop: AtomicBool::new(false),
             ended: Mutex::new(None),
             overruns: AtomicU64::new(0),
             snapshot_requested: AtomicBool::new(false),
@@ -236,30 +232,30 @@ impl SimBackend {
             let render_shared = Arc::clone(&shared);
             let options = config.renderer;
             Some(
-                std::thread::Builder::new()
-                    .name("srt-sim-render".to_owned())
-                    .spawn(move || render_loop(options, &render_shared))
-                    .map_err(|e| BackendError::Disconnected {
-                        backend: "simulator".to_owned(),
-                        reason: format!("cannot start the camera thread: {e}"),
-                    })?,
+                StoppableThread::spawn("srt-sim-render", move |stop| {
+                    render_loop(options, &render_shared, stop);
+                })
+                .map_err(|e| BackendError::Disconnected {
+                    backend: "simulator".to_owned(),
+                    reason: format!("cannot start the camera thread: {e}"),
+                })?,
             )
         } else {
             *lock(&shared.cameras_ended) = Some("this simulation renders no cameras".to_owned());
             None
         };
         let thread_shared = Arc::clone(&shared);
-        let thread = std::thread::Builder::new()
-            .name("srt-sim".to_owned())
-            .spawn(move || run(core, &*clock, &receiver, &thread_shared, config))
-            .map_err(|e| BackendError::Disconnected {
-                backend: "simulator".to_owned(),
-                reason: format!("cannot start the simulator thread: {e}"),
-            })?;
+        let thread = StoppableThread::spawn("srt-sim", move |stop| {
+            run(core, &*clock, &receiver, &thread_shared, config, stop);
+        })
+        .map_err(|e| BackendError::Disconnected {
+            backend: "simulator".to_owned(),
+            reason: format!("cannot start the simulator thread: {e}"),
+        })?;
         Ok(SimBackend {
             shared,
             commands,
-            thread: Some(thread),
+            thread,
             render_thread,
         })
     }
@@ -267,11 +263,9 @@ impl SimBackend {
     /// The four cameras, in [`CameraId::ALL`] order.
     pub fn cameras(&self) -> Vec<SimCamera> {
         CameraId::ALL
-            .iter()
-            .enumerate()
-            .map(|(index, camera)| SimCamera {
-                camera: *camera,
-                index,
+            .into_iter()
+            .map(|camera| SimCamera {
+                camera,
                 shared: Arc::clone(&self.shared),
             })
             .collect()
@@ -302,14 +296,16 @@ impl SimBackend {
     /// Stops the simulation thread, as if the robot had been switched off; afterwards
     /// `latest_state` reports a disconnection.
     pub fn stop(&mut self) {
-        self.shared.stop.store(true, Ordering::Relaxed);
-        if let Some(thread) = self.thread.take()
-            && thread.join().is_err()
-        {
+        // Both wind down together, as one switch-off.
+        self.thread.request_stop();
+        if let Some(thread) = &self.render_thread {
+            thread.request_stop();
+        }
+        if self.thread.stop() {
             *lock(&self.shared.ended) = Some("the simulator thread panicked".to_owned());
         }
-        if let Some(thread) = self.render_thread.take()
-            && thread.join().is_err()
+        if let Some(thread) = &mut self.render_thread
+            && thread.stop()
         {
             *lock(&self.shared.cameras_ended) = Some("the camera thread panicked".to_owned());
         }
@@ -333,6 +329,7 @@ fn run<C: SimulationCore>(
     commands: &Receiver<RobotCommand>,
     shared: &Shared,
     config: SimBackendConfig,
+    stop: &AtomicBool,
 ) {
     let step_s = core.step_s();
     let start = clock.now();
@@ -344,7 +341,7 @@ fn run<C: SimulationCore>(
         f64::INFINITY
     };
     let mut next_capture_s = 0.0;
-    while !shared.stop.load(Ordering::Relaxed) {
+    while !stop.load(Ordering::Relaxed) {
         while let Ok(command) = commands.try_recv() {
             // A refusal is already on the arm's error list for the next state.
             let _ = core.command(command);
@@ -382,7 +379,7 @@ fn run<C: SimulationCore>(
     *lock(&shared.ended) = Some("the simulator was stopped".to_owned());
 }
 
-fn render_loop(options: RendererOptions, shared: &Shared) {
+fn render_loop(options: RendererOptions, shared: &Shared, stop: &AtomicBool) {
     let mut renderer = match SimRenderer::new(options) {
         Ok(r) => r,
         Err(e) => {
@@ -391,7 +388,7 @@ fn render_loop(options: RendererOptions, shared: &Shared) {
         }
     };
     let mut sequence = 0;
-    while !shared.stop.load(Ordering::Relaxed) {
+    while !stop.load(Ordering::Relaxed) {
         let Some((input, captured_at)) = lock(&shared.render_input).take() else {
             std::thread::sleep(Duration::from_millis(1));
             continue;
@@ -399,13 +396,14 @@ fn render_loop(options: RendererOptions, shared: &Shared) {
         match renderer.render(
             &input.visuals,
             &input.world_from_workspace,
-            &input.views,
+            input.views.as_slice(),
             captured_at,
             sequence,
         ) {
             Ok(frames) => {
-                for (slot, frame) in shared.frames.iter().zip(frames) {
-                    *lock(slot) = Some(frame);
+                for frame in frames {
+                    let camera = frame.camera;
+                    *lock(&shared.frames[camera]) = Some(frame);
                 }
                 sequence += 1;
             }

@@ -3,6 +3,7 @@
 
 use std::path::PathBuf;
 
+use srt_core::toml_file::TomlFileError;
 use thiserror::Error;
 
 /// A bundle that cannot be used.
@@ -103,6 +104,18 @@ fn measured(v: f64) -> String {
         format!("{v:.2e}")
     } else {
         format!("{v:.3}")
+    }
+}
+
+impl From<TomlFileError> for BundleError {
+    fn from(e: TomlFileError) -> Self {
+        match e {
+            TomlFileError::Io { file, source } => BundleError::Io { path: file, source },
+            TomlFileError::Parse { file, message } => BundleError::Parse {
+                path: file,
+                message,
+            },
+        }
     }
 }
 

@@ -59,7 +59,10 @@ fn write_png(path: &Path, frame: &CameraFrame) -> Result<()> {
 
 /// Runs the command.
 pub fn run(args: &RenderArgs) -> Result<()> {
-    let config_path = args.config.clone().unwrap_or_else(default_config_path);
+    let config_path = match &args.config {
+        Some(path) => path.clone(),
+        None => default_config_path()?,
+    };
     let config = SimConfig::load(&config_path)?;
     let tasks: Vec<Task> = if args.task == "all" {
         Task::ALL.to_vec()
@@ -84,7 +87,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         let frames = renderer.render(
             &sim.scene().visuals(),
             &robot.world_from_workspace(),
-            &camera_views(robot, &config.cameras),
+            camera_views(robot, &config.cameras).as_slice(),
             Timestamp::from_secs_f64(sim.time_s()),
             0,
         )?;
