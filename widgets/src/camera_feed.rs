@@ -287,29 +287,73 @@ impl<'a> CameraFeed<'a> {
             theme::BG_RAISED,
         );
         let mid_y = header.center().y;
-        painter.text(
-            pos2(header.min.x + 10.0, mid_y),
-            Align2::LEFT_CENTER,
-            self.camera.label(),
-            FontId::proportional(14.0),
-            theme::TEXT_STRONG,
-        );
         let stale = self.is_stale();
-        let timing = match self.age_s {
-            Some(age_s) if stale => format!("STALE  {:.0} ms old", age_s * 1e3),
-            Some(age_s) => format!("frame {:.0} ms old  ·  {:.1} fps", age_s * 1e3, self.fps),
-            None => "no frame".to_owned(),
-        };
         let colour = if stale {
             theme::WARNING
         } else {
             theme::TEXT_DIM
         };
-        painter.text(
-            pos2(header.max.x - 10.0, mid_y),
-            Align2::RIGHT_CENTER,
+        // Longest first; a narrow feed gets the shortest that fits beside the camera's
+        // name, and "STALE" is never dropped.
+        let timings: Vec<String> = match self.age_s {
+            Some(age_s) if stale => vec![
+                format!("STALE  {:.0} ms old", age_s * 1e3),
+                format!("STALE {:.0} ms", age_s * 1e3),
+                "STALE".to_owned(),
+            ],
+            Some(age_s) => vec![
+                format!("frame {:.0} ms old  ·  {:.1} fps", age_s * 1e3, self.fps),
+                format!("{:.0} ms · {:.0} fps", age_s * 1e3, self.fps),
+                format!("{:.0} ms", age_s * 1e3),
+            ],
+            None => vec!["no frame".to_owned()],
+        };
+        let inner_width = header.width() - 20.0;
+        let gap = 8.0;
+        let name_font = FontId::proportional(14.0);
+        let layout_name = |name: &str| {
+            painter.layout_no_wrap(name.to_owned(), name_font.clone(), theme::TEXT_STRONG)
+        };
+        let layout_timing = |text: &str| {
+            painter.layout_no_wrap(text.to_owned(), FontId::proportional(13.0), colour)
+        };
+        // The camera's full name with the longest timing that fits; else its short name
+        // (still telling the four apart) with the longest that fits; else the short name
+        // elided beside the shortest timing.
+        let mut chosen = None;
+        'names: for name in [self.camera.label(), self.camera.short_label()] {
+            let label = layout_name(name);
+            for text in &timings {
+                let timing = layout_timing(text);
+                if label.size().x + gap + timing.size().x <= inner_width {
+                    chosen = Some((label, timing));
+                    break 'names;
+                }
+            }
+        }
+        let (label, timing) = chosen.unwrap_or_else(|| {
+            let shortest = timings.last().map_or("", String::as_str);
+            let timing = layout_timing(shortest);
+            let room = (inner_width - gap - timing.size().x).max(0.0);
+            let mut job = egui::text::LayoutJob::simple_singleline(
+                self.camera.short_label().to_owned(),
+                name_font.clone(),
+                theme::TEXT_STRONG,
+            );
+            job.wrap = egui::text::TextWrapping::truncate_at_width(room);
+            (painter.layout_job(job), timing)
+        });
+        painter.galley(
+            pos2(header.min.x + 10.0, mid_y - label.size().y / 2.0),
+            label,
+            theme::TEXT_STRONG,
+        );
+        painter.galley(
+            pos2(
+                header.max.x - 10.0 - timing.size().x,
+                mid_y - timing.size().y / 2.0,
+            ),
             timing,
-            FontId::proportional(13.0),
             colour,
         );
     }

@@ -204,6 +204,40 @@ fn camera_feed_without_signal_and_stale() {
     harness.snapshot("camera_feed_no_signal_and_stale");
 }
 
+/// Four narrow feeds (a small window lays them out in a row): each header still names its
+/// camera, shortened where the full name does not fit, and a stale one still says STALE.
+#[test]
+fn camera_feeds_narrow_headers() {
+    let image = synthetic_image();
+    let mut texture: Option<TextureHandle> = None;
+    let mut harness = harness([640.0, 170.0], |ui| {
+        let tex = texture.get_or_insert_with(|| {
+            ui.ctx()
+                .load_texture("narrow", image.clone(), TextureOptions::LINEAR)
+        });
+        ui.columns(4, |cols| {
+            for ((col, camera), age_s) in cols
+                .iter_mut()
+                .zip(CameraId::ALL)
+                .zip([0.021, 0.021, 0.412, 0.021])
+            {
+                CameraFeed::new(
+                    camera,
+                    Some(FeedImage {
+                        texture: tex.id(),
+                        size_px: [WIDTH_PX, HEIGHT_PX],
+                    }),
+                )
+                .timing(Some(age_s), 29.9)
+                .size(egui::vec2(150.0, 160.0))
+                .ui(col);
+            }
+        });
+    });
+    harness.run();
+    harness.snapshot("camera_feeds_narrow_headers");
+}
+
 #[test]
 fn arm_panels() {
     let mut psm1 = ArmState::ready(

@@ -141,6 +141,16 @@ impl CameraId {
             CameraId::WristPsm2 => "Wrist PSM2",
         }
     }
+
+    /// A short name for narrow places, still telling the four apart.
+    pub const fn short_label(self) -> &'static str {
+        match self {
+            CameraId::EndoscopeLeft => "Endo L",
+            CameraId::EndoscopeRight => "Endo R",
+            CameraId::WristPsm1 => "Wrist 1",
+            CameraId::WristPsm2 => "Wrist 2",
+        }
+    }
 }
 
 /// Pinhole intrinsics in pixels (OpenCV convention: x right, y down, z forward).
