@@ -16,7 +16,9 @@ use srt_runtime::factory::{
     BackendFactory, BackendKind, BackendRequest, ExpertSource, FactoryError, SceneProbe,
     StartedBackend, TaskId, TaskInfo, TaskReport,
 };
-use srt_runtime::policy::{ExpertNotes, Outcome, Policy, PolicyDescription, QueryInput};
+use srt_runtime::policy::{
+    ExpertNotes, Outcome, Policy, PolicyDescription, PolicyError, QueryInput,
+};
 use srt_sim::backend::{SimBackend, SimBackendConfig, SnapshotHandle, TaskSimulation};
 use srt_sim::cameras::CameraRigConfig;
 use srt_sim::config::{SimConfig, default_config_path};
@@ -139,15 +141,16 @@ impl ExpertSource for SimExpert {
         "Scripted expert (simulator)".to_owned()
     }
 
-    fn load(&self, representation: ActionRepresentation) -> Result<Box<dyn Policy>, String> {
-        let spec = TaskSpec::default_for(self.task).map_err(|e| e.to_string())?;
+    fn load(&self, representation: ActionRepresentation) -> Result<Box<dyn Policy>, PolicyError> {
+        let spec =
+            TaskSpec::default_for(self.task).map_err(|e| PolicyError::Expert(Box::new(e)))?;
         let policy = ScriptedPolicy::new(
             &spec,
             self.seed,
             representation,
             ScriptedPolicyConfig::default(),
         )
-        .map_err(|e| e.to_string())?;
+        .map_err(|e| PolicyError::Expert(Box::new(e)))?;
         let id = PolicyId::of(&[
             b"scripted expert",
             self.task.id().as_bytes(),
@@ -249,7 +252,7 @@ impl Policy for ScriptedExpert {
                     },
                 }),
             ),
-            Err(e) => Outcome::Failed(e.to_string()),
+            Err(e) => Outcome::Failed(PolicyError::Expert(Box::new(e))),
         }
     }
 }

@@ -111,11 +111,14 @@ fn render_writes_four_camera_images_per_task() {
         ("wrist_psm2", (640, 480)),
     ] {
         let path = dir.join(format!("needle_handover_{camera}.png"));
-        let decoder =
-            png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&path).unwrap()));
-        let reader = decoder.read_info().unwrap();
-        let info = reader.info();
-        assert_eq!((info.width, info.height), size, "{}", path.display());
+        let image = srt_core::png_file::read(&path).unwrap();
+        assert_eq!(
+            (image.width_px, image.height_px),
+            size,
+            "{}",
+            path.display()
+        );
+        assert_eq!(image.format, srt_core::camera::PixelFormat::Rgb8);
     }
     let out = console()
         .args(["render", "--task", "juggling"])

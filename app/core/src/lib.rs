@@ -11,7 +11,8 @@
 //! - [`time`]: timestamps and the injected clock;
 //! - [`assets`]: where the project's assets are;
 //! - [`toml_file`]: the load/parse/validate shape of the project's TOML files;
-//! - [`thread`]: named threads that run until asked to stop.
+//! - [`thread`]: named threads that run until asked to stop;
+//! - [`png_file`]: the one PNG reader and writer.
 //!
 //! This crate depends on no GUI, ONNX or ROS crate; a test in `tests/` enforces that.
 
@@ -21,6 +22,7 @@ pub mod camera;
 pub mod execution;
 pub mod frames;
 pub mod normalization;
+pub mod png_file;
 pub mod representation;
 pub mod rotation6d;
 pub mod safety;

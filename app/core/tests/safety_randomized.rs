@@ -59,6 +59,8 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::time::Instant;
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use rand::{RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use srt_core::backend::{ArmCommand, ArmState, OperatingState, RobotCommand, RobotState};
 use srt_core::camera::CameraId;
 use srt_core::execution::{
@@ -156,20 +158,16 @@ const POLICY_B: PolicyId = PolicyId(0xB0B0_0000_0000_00B2);
 // Small utilities
 // ---------------------------------------------------------------------------------------------
 
-/// `SplitMix64`: tiny, seedable, good enough for schedules.
+/// A seeded ChaCha8 stream (the same on every platform) with the draws the schedules use.
 #[derive(Clone)]
-struct Rng(u64);
+struct Rng(ChaCha8Rng);
 
 impl Rng {
     fn new(seed: u64) -> Self {
-        Self(seed)
+        Self(ChaCha8Rng::seed_from_u64(seed))
     }
     fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.0.next_u64()
     }
     fn unit(&mut self) -> f64 {
         (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64

@@ -3,22 +3,22 @@
 //!
 //! `cargo run -p srt-render --release --example render_demo [DIR] [--msaa]`
 
-use std::fs::File;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+
+use srt_core::camera::PixelFormat;
+use srt_core::png_file;
 
 use srt_render::demo::DemoScene;
 use srt_render::{Image, Renderer, RendererOptions};
 
 fn write_png(path: &Path, image: &Image) -> Result<(), Box<dyn std::error::Error>> {
-    let mut encoder = png::Encoder::new(
-        BufWriter::new(File::create(path)?),
+    png_file::write(
+        path,
         image.width_px,
         image.height_px,
-    );
-    encoder.set_color(png::ColorType::Rgb);
-    encoder.set_depth(png::BitDepth::Eight);
-    encoder.write_header()?.write_image_data(&image.rgb)?;
+        PixelFormat::Rgb8,
+        &image.rgb,
+    )?;
     Ok(())
 }
 

@@ -5,13 +5,12 @@
 // Helpers outside #[test] functions fail loudly too.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use std::fs::File;
-use std::io::BufWriter;
 use std::path::PathBuf;
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use srt_core::camera::PinholeIntrinsics;
+use srt_core::camera::{PinholeIntrinsics, PixelFormat};
 use srt_core::frames::Pose;
+use srt_core::png_file;
 use srt_render::demo::DemoScene;
 use srt_render::projection::look_at;
 use srt_render::{
@@ -39,18 +38,14 @@ fn out_dir() -> PathBuf {
 
 fn write_png(name: &str, image: &Image) {
     let path = out_dir().join(name);
-    let mut encoder = png::Encoder::new(
-        BufWriter::new(File::create(&path).unwrap()),
+    png_file::write(
+        &path,
         image.width_px,
         image.height_px,
-    );
-    encoder.set_color(png::ColorType::Rgb);
-    encoder.set_depth(png::BitDepth::Eight);
-    encoder
-        .write_header()
-        .unwrap()
-        .write_image_data(&image.rgb)
-        .unwrap();
+        PixelFormat::Rgb8,
+        &image.rgb,
+    )
+    .unwrap();
 }
 
 /// Flat-lit scene: ambient 1 and no lights, so a white surface is exactly white.

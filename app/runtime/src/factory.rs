@@ -16,7 +16,7 @@ use srt_core::time::Clock;
 use thiserror::Error;
 
 use crate::config::ConsoleConfig;
-use crate::policy::Policy;
+use crate::policy::{Policy, PolicyError};
 
 /// Which kind of backend a console runs on (`console.backend`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
@@ -100,7 +100,7 @@ pub trait ExpertSource: Send + Sync {
     /// What the policy picker shows.
     fn label(&self) -> String;
     /// The expert in `representation`, ready to answer queries.
-    fn load(&self, representation: ActionRepresentation) -> Result<Box<dyn Policy>, String>;
+    fn load(&self, representation: ActionRepresentation) -> Result<Box<dyn Policy>, PolicyError>;
 }
 
 /// The task's success on the live scene, where the backend can tell (the simulator's truth;

@@ -23,7 +23,7 @@ use crate::cameras::Feeds;
 use crate::control::ControlHandles;
 use crate::factory::ExpertSource;
 use crate::messages::{DisplayChunk, InferenceStatus, Latency, PolicySource, QueryRequest};
-use crate::policy::{BundlePolicy, Outcome, Policy, PolicyDescription, QueryInput};
+use crate::policy::{BundlePolicy, Outcome, Policy, PolicyDescription, PolicyError, QueryInput};
 
 /// What the thread is told.
 #[derive(Debug)]
@@ -107,11 +107,11 @@ impl InferenceThread {
 /// A policy being loaded on `srt-policy-load`.
 struct Loading {
     source: PolicySource,
-    result: Receiver<Result<Box<dyn Policy>, String>>,
+    result: Receiver<Result<Box<dyn Policy>, PolicyError>>,
     thread: JoinHandle<()>,
 }
 
-fn start_loading(context: &InferenceContext, source: PolicySource) -> Result<Loading, String> {
+fn start_loading(context: &InferenceContext, source: PolicySource) -> Result<Loading, PolicyError> {
     let (tx, result) = mpsc::sync_channel(1);
     let loader_context = context.clone();
     let loader_source = source.clone();
@@ -124,7 +124,7 @@ fn start_loading(context: &InferenceContext, source: PolicySource) -> Result<Loa
             });
             let _ = tx.send(loaded);
         })
-        .map_err(|e| format!("cannot start the policy loader: {e}"))?;
+        .map_err(PolicyError::Thread)?;
     Ok(Loading {
         source,
         result,
@@ -174,7 +174,7 @@ fn run(
                 Err(reason) => {
                     let mut s = lock(status);
                     s.loading = None;
-                    s.rejected = Some((source, reason));
+                    s.rejected = Some((source, reason.to_string()));
                 }
             }
         }
@@ -204,7 +204,7 @@ fn run(
                     s.latency = Latency::default();
                     policy = Some(p);
                 }
-                Err(reason) => s.rejected = Some((l.source, reason)),
+                Err(reason) => s.rejected = Some((l.source, reason.to_string())),
             }
             continue;
         }
@@ -260,7 +260,8 @@ fn run(
                 lock(status).waiting_for = Some(why);
                 std::thread::sleep(Duration::from_millis(5));
             }
-            Outcome::Failed(why) => {
+            Outcome::Failed(error) => {
+                let why = error.to_string();
                 // Its own queue: a good chunk after it can never replace it.
                 context.control.failures.push(why.clone());
                 lock(status).waiting_for = Some(why);
@@ -272,14 +273,11 @@ fn run(
     }
 }
 
-fn load(context: &InferenceContext, source: &PolicySource) -> Result<Box<dyn Policy>, String> {
+fn load(context: &InferenceContext, source: &PolicySource) -> Result<Box<dyn Policy>, PolicyError> {
     match source {
         PolicySource::Scripted { representation } => {
             let Some(expert) = &context.expert else {
-                return Err(
-                    "this backend has no expert policy (the scripted expert needs the built-in simulator: it reads the true scene)"
-                        .to_owned(),
-                );
+                return Err(PolicyError::NoExpert);
             };
             expert.load(*representation)
         }
@@ -291,7 +289,7 @@ fn load(context: &InferenceContext, source: &PolicySource) -> Result<Box<dyn Pol
 }
 
 /// Refuses a policy whose chunks the gate could not execute within its chunk age limit.
-fn check_executable(context: &InferenceContext, d: &PolicyDescription) -> Result<(), String> {
+fn check_executable(context: &InferenceContext, d: &PolicyDescription) -> Result<(), PolicyError> {
     // A typical query on this console: the scripted expert's rollout or a tiny bundle.
     let expected_latency_s = 0.05;
     check_timing(
@@ -302,5 +300,8 @@ fn check_executable(context: &InferenceContext, d: &PolicyDescription) -> Result
         expected_latency_s,
     )
     .map(|_| ())
-    .map_err(|e| format!("`{}` cannot be armed: {e}", d.info.name))
+    .map_err(|reason| PolicyError::NotExecutable {
+        name: d.info.name.clone(),
+        reason,
+    })
 }

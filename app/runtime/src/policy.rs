@@ -9,13 +9,14 @@ use std::sync::Arc;
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 use srt_core::camera::{CameraFrame, CameraId};
+use srt_core::execution::TimingError;
 use srt_core::execution::{ExecutionMode, PolicyId, TimedChunk};
 use srt_core::frames::BimanualTarget;
 use srt_core::safety::PolicyInfo;
 use srt_core::time::{Clock, Timestamp};
-use srt_policy::PolicyBundle;
 use srt_policy::preprocess::Preprocessor;
 use srt_policy::runtime::RuntimeOptions;
+use srt_policy::{BundleError, InferenceError, PolicyBundle};
 
 use crate::bus::AnchorHistory;
 use crate::cameras::Feeds;
@@ -69,6 +70,54 @@ pub struct ExpertNotes {
     pub predicted: TaskReport,
 }
 
+/// Why a policy could not be loaded or could not answer a query.
+#[derive(Debug, thiserror::Error)]
+pub enum PolicyError {
+    /// The bundle would not load: its manifest, its graph, its engine or its parity check
+    /// on load.
+    #[error(transparent)]
+    Bundle(#[from] BundleError),
+    /// The bundle reads a camera the console does not have.
+    #[error("{}: camera feature `{feature}` is not one of the console's four feeds", dir.display())]
+    UnknownCamera {
+        /// The bundle.
+        dir: PathBuf,
+        /// The manifest's feature name.
+        feature: String,
+    },
+    /// A bundle file could not be read to compute its identity.
+    #[error("{}: cannot read the bundle: {source}", path.display())]
+    Read {
+        /// The file or directory.
+        path: PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// The network ran but its chunk is unusable (non-finite, the wrong size), or decoding
+    /// it failed.
+    #[error(transparent)]
+    Inference(#[from] InferenceError),
+    /// The backend has no expert to load.
+    #[error(
+        "this backend has no expert policy (the scripted expert needs the built-in simulator: it reads the true scene)"
+    )]
+    NoExpert,
+    /// The backend's expert failed (to build, or to plan a chunk).
+    #[error("the expert: {0}")]
+    Expert(Box<dyn std::error::Error + Send + Sync>),
+    /// Its chunks could not be executed within the gate's chunk age limit.
+    #[error("`{name}` cannot be armed: {reason}")]
+    NotExecutable {
+        /// The policy.
+        name: String,
+        /// The timing check's verdict.
+        reason: TimingError,
+    },
+    /// The loader thread could not be started.
+    #[error("cannot start the policy loader: {0}")]
+    Thread(std::io::Error),
+}
+
 /// A query's outcome.
 #[derive(Debug)]
 pub enum Outcome {
@@ -77,7 +126,7 @@ pub enum Outcome {
     /// Not the policy's fault (frames or a snapshot missing): try again later.
     Waiting(String),
     /// The policy failed: the gate faults with this.
-    Failed(String),
+    Failed(PolicyError),
 }
 
 /// A loaded policy.
@@ -112,20 +161,17 @@ impl BundlePolicy {
         runtime: &RuntimeOptions,
         ddim_steps: u32,
         seed: u64,
-    ) -> Result<BundlePolicy, String> {
-        let mut bundle = PolicyBundle::load(dir, runtime).map_err(|e| e.to_string())?;
+    ) -> Result<BundlePolicy, PolicyError> {
+        let mut bundle = PolicyBundle::load(dir, runtime)?;
         if ddim_steps > 0 {
             bundle.set_ddim_steps(ddim_steps);
         }
         let m = bundle.manifest().clone();
         let mut cameras = Vec::new();
         for input in &m.cameras {
-            cameras.push(input.camera().ok_or_else(|| {
-                format!(
-                    "{}: camera feature `{}` is not one of the console's four feeds",
-                    dir.display(),
-                    input.feature
-                )
+            cameras.push(input.camera().ok_or_else(|| PolicyError::UnknownCamera {
+                dir: dir.to_path_buf(),
+                feature: input.feature.clone(),
             })?);
         }
         let execution = match (
@@ -237,14 +283,14 @@ impl Policy for BundlePolicy {
             self.bundle
                 .infer_normalized_into(&self.images, &self.noise, &mut self.normalized)
         {
-            return Outcome::Failed(e.to_string());
+            return Outcome::Failed(e.into());
         }
         let poses = anchor.map(|_, a| a.camera_from_tool);
         if let Err(e) = self
             .bundle
             .decode(&self.normalized, &poses, &mut self.targets)
         {
-            return Outcome::Failed(e.to_string());
+            return Outcome::Failed(e.into());
         }
         Outcome::Chunk(
             TimedChunk {
@@ -265,9 +311,11 @@ impl Policy for BundlePolicy {
 /// A bundle's identity: the hash of every file under its directory, subdirectories
 /// included (a graph may live in `sub/`, with external data beside it), each with its path
 /// relative to the bundle, in path order, so a retrained or edited bundle is another policy.
-pub fn bundle_id(dir: &Path) -> Result<PolicyId, String> {
-    let cannot =
-        |p: &Path, e: std::io::Error| format!("{}: cannot read the bundle: {e}", p.display());
+pub fn bundle_id(dir: &Path) -> Result<PolicyId, PolicyError> {
+    let cannot = |p: &Path, source: std::io::Error| PolicyError::Read {
+        path: p.to_path_buf(),
+        source,
+    };
     let mut files: Vec<PathBuf> = Vec::new();
     let mut pending = vec![dir.to_path_buf()];
     while let Some(d) = pending.pop() {

@@ -23,7 +23,7 @@ use srt_runtime::control::{ControlConfig, ControlHandles, ControlLoop};
 use srt_runtime::factory::ExpertSource;
 use srt_runtime::inference::{InferenceContext, InferenceThread};
 use srt_runtime::messages::{InferenceStatus, PolicySource, QueryPurpose, QueryRequest};
-use srt_runtime::policy::{Outcome, Policy, PolicyDescription, QueryInput};
+use srt_runtime::policy::{Outcome, Policy, PolicyDescription, PolicyError, QueryInput};
 
 /// How long the slow fakes take to load.
 const LOAD_TIME: Duration = Duration::from_millis(300);
@@ -109,7 +109,7 @@ impl ExpertSource for Experts {
     fn label(&self) -> String {
         "fakes".to_owned()
     }
-    fn load(&self, representation: ActionRepresentation) -> Result<Box<dyn Policy>, String> {
+    fn load(&self, representation: ActionRepresentation) -> Result<Box<dyn Policy>, PolicyError> {
         match representation {
             ActionRepresentation::CameraCentric => Ok(Box::new(Fake::new("old", OLD))),
             ActionRepresentation::ToolCentric => {
@@ -118,7 +118,7 @@ impl ExpertSource for Experts {
             }
             ActionRepresentation::HybridRelative => {
                 std::thread::sleep(LOAD_TIME);
-                Err("the fake graph is corrupt".to_owned())
+                Err(PolicyError::Expert("the fake graph is corrupt".into()))
             }
         }
     }

@@ -168,28 +168,15 @@ fn png_frame(dir: &Path, camera: CameraId) -> Result<CameraFrame, String> {
                 .is_some_and(|n| n.ends_with(&format!("_{suffix}.png")))
         })
         .ok_or_else(|| format!("{}: no *_{suffix}.png", dir.display()))?;
-    let file = std::fs::File::open(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut reader = png::Decoder::new(BufReader::new(file))
-        .read_info()
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut pixels = vec![0; reader.output_buffer_size().unwrap_or(0)];
-    let info = reader
-        .next_frame(&mut pixels)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    pixels.truncate(info.buffer_size());
-    let format = match (info.color_type, info.bit_depth) {
-        (png::ColorType::Rgb, png::BitDepth::Eight) => PixelFormat::Rgb8,
-        (png::ColorType::Rgba, png::BitDepth::Eight) => PixelFormat::Rgba8,
-        other => return Err(format!("{}: {other:?} is not 8-bit RGB(A)", path.display())),
-    };
+    let image = srt_core::png_file::read(&path).map_err(|e| e.to_string())?;
     Ok(CameraFrame {
         camera,
         captured_at: Timestamp::from_nanos(0),
         sequence: 0,
-        width_px: info.width,
-        height_px: info.height,
-        format,
-        pixels: Arc::from(pixels),
+        width_px: image.width_px,
+        height_px: image.height_px,
+        format: image.format,
+        pixels: Arc::from(image.pixels),
         intrinsics: None,
         endoscope_from_camera: None,
     })

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::Args;
 use srt_core::camera::CameraFrame;
+use srt_core::png_file;
 use srt_core::time::Timestamp;
 use srt_sim::cameras::camera_views;
 use srt_sim::config::{SimConfig, default_config_path};
@@ -42,19 +43,13 @@ fn camera_name(frame: &CameraFrame) -> String {
 }
 
 fn write_png(path: &Path, frame: &CameraFrame) -> Result<()> {
-    let file =
-        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    let mut encoder = png::Encoder::new(
-        std::io::BufWriter::new(file),
+    Ok(png_file::write(
+        path,
         frame.width_px,
         frame.height_px,
-    );
-    encoder.set_color(png::ColorType::Rgb);
-    encoder.set_depth(png::BitDepth::Eight);
-    encoder
-        .write_header()
-        .and_then(|mut w| w.write_image_data(&frame.pixels))
-        .with_context(|| format!("writing {}", path.display()))
+        frame.format,
+        &frame.pixels,
+    )?)
 }
 
 /// Runs the command.
