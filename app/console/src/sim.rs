@@ -78,6 +78,10 @@ impl BackendFactory for SimFactory {
         BackendKind::Sim
     }
 
+    fn is_simulated(&self) -> bool {
+        true
+    }
+
     fn tasks(&self) -> Vec<TaskInfo> {
         Task::ALL
             .iter()

@@ -186,3 +186,77 @@ fn replay_prints_identical_or_the_first_diverging_tick() {
         "{text}"
     );
 }
+
+#[test]
+fn a_killed_console_s_record_replays_up_to_its_last_whole_tick_and_says_it_is_incomplete() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("control.jsonl");
+    let record = write_record(&path);
+    let text = std::fs::read_to_string(&path).unwrap();
+    // Killed mid-write: the end line gone, the last tick's line cut half-way.
+    let lines: Vec<&str> = text.lines().collect();
+    let last_tick = lines[lines.len() - 2];
+    let mut cut = lines[..lines.len() - 2].join("\n");
+    cut.push('\n');
+    cut.push_str(&last_tick[..last_tick.len() / 2]);
+    let killed = dir.path().join("killed.jsonl");
+    std::fs::write(&killed, cut).unwrap();
+
+    let read = Record::read(&killed).unwrap();
+    assert_eq!(read.ticks.len(), record.ticks.len() - 1);
+    assert!(read.end.is_none());
+    let (ok, text) = replay(&killed);
+    assert!(
+        !ok,
+        "an incomplete record passes without --allow-incomplete: {text}"
+    );
+    assert!(
+        text.contains(&format!("identical: {} ticks", record.ticks.len() - 1))
+            && text.contains(&format!("line {} is incomplete", lines.len() - 1))
+            && text.contains("no end line"),
+        "{text}"
+    );
+    let out = Command::new(env!("CARGO_BIN_EXE_srt-console"))
+        .args(["replay", "--allow-incomplete"])
+        .arg(&killed)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{out:?}");
+
+    // A tick with a NaN (written as null): the ticks before it replay, and it is named.
+    let mut lines: Vec<String> = text_lines(&path);
+    let at = lines.len() / 2;
+    // As the writer marks such a tick (the flag is left out when false).
+    let marked = format!(
+        "{},\"non_finite\":true}}",
+        lines[at].strip_suffix('}').unwrap()
+    );
+    lines[at] = null_first_number(&marked);
+    let nan = dir.path().join("nan.jsonl");
+    std::fs::write(&nan, lines.join("\n") + "\n").unwrap();
+    let read = Record::read(&nan).unwrap();
+    assert_eq!(read.ticks.len(), at - 1, "the ticks before line {}", at + 1);
+    assert!(read.end.is_some(), "the end line is still read");
+    let (ok, text) = replay(&nan);
+    assert!(!ok, "{text}");
+    assert!(
+        text.contains(&format!("line {} holds NaN or an infinity", at + 1)),
+        "{text}"
+    );
+}
+
+fn text_lines(path: &std::path::Path) -> Vec<String> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(str::to_owned)
+        .collect()
+}
+
+/// The line with its first measured jaw angle written as `null`, as `serde_json` writes NaN.
+fn null_first_number(line: &str) -> String {
+    let key = "\"measured_jaw_rad\":";
+    let at = line.find(key).expect("an arm state in the tick") + key.len();
+    let end = at + line[at..].find([',', '}', ']']).unwrap();
+    format!("{}null{}", &line[..at], &line[end..])
+}

@@ -158,7 +158,7 @@ const POLICY_B: PolicyId = PolicyId(0xB0B0_0000_0000_00B2);
 // Small utilities
 // ---------------------------------------------------------------------------------------------
 
-/// A seeded ChaCha8 stream (the same on every platform) with the draws the schedules use.
+/// A seeded `ChaCha8` stream (the same on every platform) with the draws the schedules use.
 #[derive(Clone)]
 struct Rng(ChaCha8Rng);
 
@@ -2534,8 +2534,11 @@ impl Oracle {
         let lim = self.lim;
 
         // Rule 1: the deadman, from every configured source's samples that reached the loop.
+        // Operator presence counts only from the robot's state, never from a message.
         for s in o.deadman {
-            self.feed(s, now);
+            if s.source != DeadmanSource::OperatorPresent {
+                self.feed(s, now);
+            }
         }
         if let Some((held, sampled_at)) = o.robot.and_then(|r| r.operator_present) {
             self.feed(

@@ -167,6 +167,12 @@ pub enum FactoryError {
 pub trait BackendFactory: Send + Sync {
     /// Its kind.
     fn kind(&self) -> BackendKind;
+    /// Whether its robot is simulated: nothing physical moves. Only then may the headless
+    /// runner hold a simulated deadman (it presses again by itself after every hold). A
+    /// backend that does not say so is treated as a real robot.
+    fn is_simulated(&self) -> bool {
+        false
+    }
     /// The tasks it offers, in the order the screen lists them.
     fn tasks(&self) -> Vec<TaskInfo>;
     /// Starts the backend for `request.task`.

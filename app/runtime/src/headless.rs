@@ -44,6 +44,12 @@ pub enum HeadlessError {
     /// The control loop stopped listening.
     #[error(transparent)]
     Control(#[from] NotListening),
+    /// The backend is not a simulation: a simulated deadman never drives a robot.
+    #[error(
+        "the headless runner holds a simulated deadman, so it runs only on a simulated robot; \
+the `{0}` backend is not one (use backend = \"sim\")"
+    )]
+    NotSimulated(String),
 }
 
 /// What a headless run reports.
@@ -137,6 +143,11 @@ pub fn run(
             "--duration-s must be in (0, 3600) s, got {}",
             options.duration_s
         )));
+    }
+    if !settings.factory.is_simulated() {
+        return Err(HeadlessError::NotSimulated(
+            settings.factory.kind().to_string(),
+        ));
     }
     let mut pipeline = Pipeline::start(settings, task)?;
     pipeline.inference.load(options.policy.clone());

@@ -107,6 +107,8 @@ impl InferenceThread {
 /// A policy being loaded on `srt-policy-load`.
 struct Loading {
     source: PolicySource,
+    /// Unloaded while it ran: its result is dropped (a later Load does not undo this).
+    cancelled: bool,
     result: Receiver<Result<Box<dyn Policy>, PolicyError>>,
     thread: JoinHandle<()>,
 }
@@ -127,6 +129,7 @@ fn start_loading(context: &InferenceContext, source: PolicySource) -> Result<Loa
         .map_err(PolicyError::Thread)?;
     Ok(Loading {
         source,
+        cancelled: false,
         result,
         thread,
     })
@@ -140,23 +143,21 @@ fn run(
 ) {
     let mut policy: Option<Box<dyn Policy>> = None;
     let mut loading: Option<Loading> = None;
-    // A load asked for while another runs: the newest wins.
+    // A load asked for while another runs: the newest wins, and the one running is then
+    // superseded (its result dropped: the current policy serves until the newest is ready).
     let mut pending: Option<PolicySource> = None;
-    // An unload asked for while a load ran: that load's result is dropped.
-    let mut cancelled = false;
     let mut sequence = 0_u64;
     let mut durations_ms: VecDeque<f64> = VecDeque::new();
     let queries: &Latest<QueryRequest> = &context.control.queries;
     while !stop.load(Ordering::Relaxed) {
         match commands.try_recv() {
-            Ok(Command::Load(source)) => {
-                pending = Some(source);
-                cancelled = false;
-            }
+            Ok(Command::Load(source)) => pending = Some(source),
             Ok(Command::Unload) => {
                 policy = None;
                 pending = None;
-                cancelled = loading.is_some();
+                if let Some(l) = &mut loading {
+                    l.cancelled = true;
+                }
                 let mut s = lock(status);
                 s.loaded = None;
                 s.loaded_source = None;
@@ -178,16 +179,35 @@ fn run(
                 }
             }
         }
-        if let Some(l) = &loading
-            && let Ok(result) = l.result.try_recv()
-        {
+        let finished = loading.as_ref().and_then(|l| match l.result.try_recv() {
+            Ok(result) => Some(result),
+            // The loader is gone without an answer: it panicked (its message below).
+            Err(TryRecvError::Disconnected) => {
+                Some(Err(PolicyError::LoaderPanicked(String::new())))
+            }
+            Err(TryRecvError::Empty) => None,
+        });
+        if let Some(mut result) = finished {
             let Some(l) = loading.take() else { continue };
-            let _ = l.thread.join();
+            if let Err(payload) = l.thread.join()
+                && let Err(PolicyError::LoaderPanicked(message)) = &mut result
+            {
+                *message = payload
+                    .downcast_ref::<&str>()
+                    .map(|s| (*s).to_owned())
+                    .or_else(|| payload.downcast_ref::<String>().cloned())
+                    .unwrap_or_else(|| "no message".to_owned());
+            }
+            // Asked for again while it loaded: this result is the newest selection's.
+            if pending.as_ref() == Some(&l.source) {
+                pending = None;
+            }
             let mut s = lock(status);
             if pending.is_none() {
                 s.loading = None;
             }
-            if std::mem::take(&mut cancelled) {
+            if l.cancelled || pending.is_some() {
+                // Unloaded, or superseded by a newer selection: never swapped in.
                 continue;
             }
             match result {

@@ -215,6 +215,12 @@ impl Pipeline {
         self.record_path.as_deref()
     }
 
+    /// How the control record is going (`None` if not recording, or once stopped): ticks
+    /// dropped and the writer's failure, which the screen shows.
+    pub fn record_health(&self) -> Option<crate::record::RecordHealth> {
+        self.recorder.as_ref().map(Recorder::health)
+    }
+
     /// What the control record's writer wrote, once the pipeline has stopped.
     pub fn record_summary(&self) -> Option<&Result<RecordSummary, String>> {
         self.record_summary.as_ref()

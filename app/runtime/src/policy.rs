@@ -116,6 +116,9 @@ pub enum PolicyError {
     /// The loader thread could not be started.
     #[error("cannot start the policy loader: {0}")]
     Thread(std::io::Error),
+    /// The loader panicked (a bug, or a library that aborts): nothing was loaded.
+    #[error("the policy loader crashed: {0}")]
+    LoaderPanicked(String),
 }
 
 /// A query's outcome.

@@ -7,12 +7,13 @@
 //! recorded, the drop is counted, and the record's last line says it is incomplete.
 //! [`crate::replay`] rebuilds the loop from a record and replays it bit for bit.
 
+use std::fmt;
 use std::fs::File;
 use std::io::{BufRead, BufReader, BufWriter, Write};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -384,17 +385,6 @@ pub enum RecordError {
         /// What was wrong.
         reason: String,
     },
-    /// An entry held a NaN or an infinity, which JSON cannot carry.
-    #[error(
-        "control record {path}, line {line}: the tick held a NaN or infinite number, which \
-         the JSON format cannot carry (it was written as null); it cannot be replayed"
-    )]
-    NonFinite {
-        /// The file.
-        path: PathBuf,
-        /// 1-based line number.
-        line: usize,
-    },
     /// The header names another format or version.
     #[error("control record {path}: {found}, but this build reads {FORMAT} version {VERSION}")]
     Version {
@@ -470,6 +460,8 @@ pub struct RecordSummary {
 pub struct Recorder {
     path: Option<PathBuf>,
     dropped: Arc<AtomicU64>,
+    /// The writer's first failure (only the writer and the screen touch it, never the loop).
+    error: Arc<Mutex<Option<String>>>,
     thread: Option<JoinHandle<Result<RecordEnd, std::io::Error>>>,
 }
 
@@ -520,14 +512,17 @@ impl Recorder {
         }
         let dropped = Arc::new(AtomicU64::new(0));
         let writer_dropped = Arc::clone(&dropped);
+        let error = Arc::new(Mutex::new(None));
+        let writer_error = Arc::clone(&error);
         let thread = std::thread::Builder::new()
             .name("srt-control-record".to_owned())
-            .spawn(move || write_loop(out, &entries_rx, &pool_tx, &writer_dropped))
+            .spawn(move || write_loop(out, &entries_rx, &pool_tx, &writer_dropped, &writer_error))
             .map_err(RecordError::Thread)?;
         Ok((
             Recorder {
                 path: None,
                 dropped: Arc::clone(&dropped),
+                error,
                 thread: Some(thread),
             },
             RecordSink {
@@ -551,6 +546,16 @@ impl Recorder {
         self.dropped.load(Ordering::Relaxed)
     }
 
+    /// How the record is going: its file, ticks dropped, and the writer's failure (after
+    /// which nothing more is written), for the screen to show.
+    pub fn health(&self) -> RecordHealth {
+        RecordHealth {
+            path: self.path.clone(),
+            dropped: self.dropped(),
+            error: self.error.lock().ok().and_then(|e| e.clone()),
+        }
+    }
+
     /// Waits for the loop to be gone and the writer to write the last line.
     pub fn finish(mut self) -> Result<RecordSummary, RecordError> {
         let path = self.path.clone();
@@ -572,6 +577,7 @@ fn write_loop(
     entries: &Receiver<Box<TickRecord>>,
     pool: &SyncSender<Box<TickRecord>>,
     dropped: &AtomicU64,
+    error: &Mutex<Option<String>>,
 ) -> Result<RecordEnd, std::io::Error> {
     let mut end = RecordEnd {
         ticks: 0,
@@ -580,6 +586,9 @@ fn write_loop(
     };
     let mut failed: Option<std::io::Error> = None;
     let mut unflushed = 0_u32;
+    // Each tick is serialized whole, then written at once: the file only ever receives whole
+    // lines, so a killed console leaves a record that reads up to its last tick.
+    let mut line: Vec<u8> = Vec::with_capacity(16 * 1024);
     loop {
         let mut entry = match entries.recv_timeout(Duration::from_millis(100)) {
             Ok(entry) => entry,
@@ -589,6 +598,9 @@ fn write_loop(
                     && unflushed > 0
                     && let Err(e) = out.flush()
                 {
+                    if let Ok(mut slot) = error.lock() {
+                        *slot = Some(e.to_string());
+                    }
                     failed = Some(e);
                 }
                 unflushed = 0;
@@ -599,12 +611,21 @@ fn write_loop(
         entry.non_finite = entry.has_non_finite();
         end.non_finite += u64::from(entry.non_finite);
         if failed.is_none() {
-            let result = serde_json::to_writer(&mut out, &*entry)
+            line.clear();
+            let result = serde_json::to_writer(&mut line, &*entry)
                 .map_err(std::io::Error::from)
-                .and_then(|()| out.write_all(b"\n"));
+                .and_then(|()| {
+                    line.push(b'\n');
+                    out.write_all(&line)
+                });
             match result {
                 Ok(()) => end.ticks += 1,
-                Err(e) => failed = Some(e),
+                Err(e) => {
+                    if let Ok(mut slot) = error.lock() {
+                        *slot = Some(e.to_string());
+                    }
+                    failed = Some(e);
+                }
             }
         }
         // Back to the loop; the pool holds every entry, so this never finds it full.
@@ -614,6 +635,9 @@ fn write_loop(
         if failed.is_none() && unflushed >= 10 {
             unflushed = 0;
             if let Err(e) = out.flush() {
+                if let Ok(mut slot) = error.lock() {
+                    *slot = Some(e.to_string());
+                }
                 failed = Some(e);
             }
         }
@@ -628,6 +652,17 @@ fn write_loop(
     Ok(end)
 }
 
+/// How a control record is going while it is written.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct RecordHealth {
+    /// Its file.
+    pub path: Option<PathBuf>,
+    /// Ticks dropped (the writer was behind).
+    pub dropped: u64,
+    /// The writer's failure (a full disk, say): recording has stopped.
+    pub error: Option<String>,
+}
+
 /// A record read back.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Record {
@@ -637,6 +672,46 @@ pub struct Record {
     pub ticks: Vec<TickRecord>,
     /// The last line (`None`: the writer did not finish, e.g. the console was killed).
     pub end: Option<RecordEnd>,
+    /// Where the readable ticks stop before the end of the file, and why: a partial last
+    /// line (the console was killed mid-write), or a tick with numbers JSON cannot carry.
+    /// The ticks before it still replay.
+    pub cut: Option<RecordCut>,
+}
+
+/// Where and why a record's readable ticks stop early.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RecordCut {
+    /// 1-based line number of the first tick not read.
+    pub line: usize,
+    /// Why.
+    pub reason: CutReason,
+}
+
+/// Why a record's ticks stop early.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CutReason {
+    /// The last line is incomplete and there is no end line: the console was killed.
+    Truncated,
+    /// The tick holds NaN or an infinity (written as null): the loop saw it, and the gate
+    /// faulted on it, but it cannot be read back.
+    NonFinite,
+}
+
+impl fmt::Display for RecordCut {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.reason {
+            CutReason::Truncated => write!(
+                f,
+                "line {} is incomplete (the console was killed while writing it)",
+                self.line
+            ),
+            CutReason::NonFinite => write!(
+                f,
+                "line {} holds NaN or an infinity, which JSON cannot carry (written as null)",
+                self.line
+            ),
+        }
+    }
 }
 
 impl Record {
@@ -686,9 +761,14 @@ impl Record {
             serde_json::from_str(first).map_err(|e| line_error(n, format!("the header: {e}")))?;
         let mut ticks = Vec::new();
         let mut end = None;
-        for (n, line) in lines {
+        let mut cut = None;
+        let mut lines = lines.peekable();
+        while let Some((n, line)) = lines.next() {
             if line.trim().is_empty() {
                 continue;
+            }
+            if cut.is_some() {
+                return Err(line_error(n, "a line after an unreadable tick".to_owned()));
             }
             if end.is_some() {
                 return Err(line_error(n, "a line after the end line".to_owned()));
@@ -701,16 +781,37 @@ impl Record {
             }
             match serde_json::from_str::<TickRecord>(line) {
                 Ok(tick) => ticks.push(tick),
+                // What comes after it (the end line, or nothing) is still checked.
                 Err(_) if line.contains("\"non_finite\":true") => {
-                    return Err(RecordError::NonFinite {
-                        path: path.to_path_buf(),
+                    cut = Some(RecordCut {
                         line: n,
+                        reason: CutReason::NonFinite,
+                    });
+                    // Later ticks cannot be replayed without this one's state: skip to
+                    // the end line.
+                    for (m, rest) in lines.by_ref() {
+                        if rest.starts_with("{\"end\"") {
+                            let e: EndLine = serde_json::from_str(rest)
+                                .map_err(|e| line_error(m, e.to_string()))?;
+                            end = Some(e.end);
+                        }
+                    }
+                }
+                Err(e) if e.is_eof() && lines.peek().is_none_or(|(_, l)| l.trim().is_empty()) => {
+                    cut = Some(RecordCut {
+                        line: n,
+                        reason: CutReason::Truncated,
                     });
                 }
                 Err(e) => return Err(line_error(n, format!("a tick: {e}"))),
             }
         }
-        Ok(Record { header, ticks, end })
+        Ok(Record {
+            header,
+            ticks,
+            end,
+            cut,
+        })
     }
 
     /// Writes it back out (the same lines the writer writes).

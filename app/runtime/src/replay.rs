@@ -148,22 +148,37 @@ pub struct ReplayReport {
     /// Whether the record had its end line (a killed console leaves none; what is there
     /// still replays).
     pub ended: bool,
+    /// Where the readable ticks stopped early, if they did.
+    pub cut: Option<crate::record::RecordCut>,
+}
+
+impl ReplayReport {
+    /// Whether the whole session was replayed: the end line is there and no tick was cut.
+    pub fn complete(&self) -> bool {
+        self.ended && self.cut.is_none()
+    }
 }
 
 impl fmt::Display for ReplayReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match &self.divergence {
-            None => write!(
-                f,
-                "identical: {} ticks, {} commands{}",
-                self.ticks,
-                self.commands,
-                if self.ended {
-                    ""
-                } else {
-                    " (the record has no end line: the console did not finish writing it)"
+            None => {
+                write!(
+                    f,
+                    "identical: {} ticks, {} commands",
+                    self.ticks, self.commands
+                )?;
+                if let Some(cut) = &self.cut {
+                    write!(f, "; INCOMPLETE: the record stops there: {cut}")?;
                 }
-            ),
+                if !self.ended {
+                    write!(
+                        f,
+                        "; INCOMPLETE: the record has no end line (the console was killed, or its writer failed)"
+                    )?;
+                }
+                Ok(())
+            }
             Some(d) => write!(f, "{d}"),
         }
     }
@@ -245,6 +260,7 @@ pub fn replay_with(record: &Record, config: ControlConfig) -> Result<ReplayRepor
         commands: 0,
         divergence: None,
         ended: record.end.is_some(),
+        cut: record.cut.clone(),
     };
     for tick in &record.ticks {
         {
@@ -341,7 +357,7 @@ pub struct PlaybackBackend {
 }
 
 /// The name a playback backend reports: commands go nowhere.
-pub const PLAYBACK_NAME: &str = "replay (commands ignored)";
+pub const PLAYBACK_NAME: &str = "REPLAY, no robot (commands ignored)";
 
 fn shift(t: Timestamp, by_nanos: i128) -> Timestamp {
     let nanos = i128::from(t.as_nanos()) + by_nanos;
@@ -398,9 +414,8 @@ impl RobotBackend for PlaybackBackend {
                 for arm in [&mut s.arms.psm1, &mut s.arms.psm2] {
                     arm.measured_at = shift(arm.measured_at, by);
                 }
-                if let Some((present, at)) = s.operator_present {
-                    s.operator_present = Some((present, shift(at, by)));
-                }
+                // The recorded operator's presence never counts as someone here now.
+                s.operator_present = None;
                 Ok(Some(s))
             }
             None if self.next >= self.states.len() => Err(BackendError::Disconnected {

@@ -131,6 +131,10 @@ struct Harness {
 }
 
 fn harness() -> Harness {
+    harness_with(Arc::new(Experts))
+}
+
+fn harness_with(expert: Arc<dyn ExpertSource>) -> Harness {
     let (events, _) = mpsc::sync_channel(16);
     let (_control, handles) = ControlLoop::new(
         Box::new(Still),
@@ -145,7 +149,7 @@ fn harness() -> Harness {
     let inference = InferenceThread::spawn(InferenceContext {
         control: handles.clone(),
         feeds: Arc::new(Feeds::default()),
-        expert: Some(Arc::new(Experts)),
+        expert: Some(expert),
         seed: 1,
         runtime: RuntimeOptions::default(),
         ddim_steps: 0,
@@ -319,4 +323,66 @@ fn an_unload_during_a_load_drops_its_result() {
     assert_eq!(s.loaded, None, "{s:?}");
     assert_eq!(s.loading, None, "{s:?}");
     assert_eq!(h.query(), None);
+}
+
+#[test]
+fn a_load_superseded_while_it_ran_is_never_swapped_in() {
+    let h = harness();
+    h.load_old();
+    // `new` would load in 300 ms, but the operator picks another (which then fails) first.
+    h.inference.load(source(ActionRepresentation::ToolCentric));
+    std::thread::sleep(Duration::from_millis(50));
+    h.inference
+        .load(source(ActionRepresentation::HybridRelative));
+    let (answers, _) = query_through(&h, |s| s.rejected.is_some());
+    assert!(answers.iter().all(|id| *id == OLD), "{answers:?}");
+    let s = h.inference.status();
+    assert_eq!(s.loaded.as_ref().map(|d| d.info.id), Some(OLD), "{s:?}");
+    assert_eq!(
+        s.rejected.as_ref().map(|(source, _)| source.clone()),
+        Some(source(ActionRepresentation::HybridRelative))
+    );
+    assert_eq!(s.loading, None);
+}
+
+#[test]
+fn a_load_after_an_unload_does_not_bring_the_unloaded_one_back() {
+    let h = harness();
+    h.load_old();
+    h.inference.load(source(ActionRepresentation::ToolCentric));
+    std::thread::sleep(Duration::from_millis(50));
+    h.inference.unload();
+    std::thread::sleep(Duration::from_millis(20));
+    h.inference
+        .load(source(ActionRepresentation::HybridRelative));
+    let s = h.wait_for("the last load fails", |s| s.rejected.is_some());
+    assert_eq!(s.loaded, None, "the unloaded load came back: {s:?}");
+    assert_eq!(s.loaded_source, None, "{s:?}");
+    assert_eq!(h.query(), None);
+}
+
+/// An expert whose load panics.
+struct Panicking;
+
+impl ExpertSource for Panicking {
+    fn label(&self) -> String {
+        "panics".to_owned()
+    }
+    fn load(&self, _: ActionRepresentation) -> Result<Box<dyn Policy>, PolicyError> {
+        panic!("Failed to initialize ORT API");
+    }
+}
+
+#[test]
+fn a_loader_that_panics_is_a_failed_load_not_a_load_forever() {
+    let h = harness_with(Arc::new(Panicking));
+    h.inference.load(source(ActionRepresentation::ToolCentric));
+    let s = h.wait_for("the crash is reported", |s| s.rejected.is_some());
+    let (_, reason) = s.rejected.clone().unwrap();
+    assert!(
+        reason.contains("the policy loader crashed: Failed to initialize ORT API"),
+        "{reason}"
+    );
+    assert_eq!(s.loading, None);
+    assert_eq!(s.loaded, None);
 }

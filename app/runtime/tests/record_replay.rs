@@ -596,3 +596,79 @@ fn a_pipeline_on_the_replay_backend_shows_the_recorded_states() {
         from += at;
     }
 }
+
+/// A file that takes `left` bytes and then fails, as a full disk does.
+struct FillsUp {
+    left: Arc<Mutex<usize>>,
+}
+
+impl std::io::Write for FillsUp {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let mut left = self.left.lock().unwrap();
+        if *left < buf.len() {
+            return Err(std::io::Error::other("No space left on device"));
+        }
+        *left -= buf.len();
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+#[test]
+fn a_writer_that_fails_says_so_while_the_loop_keeps_running() {
+    let fake = Fake::new(None);
+    let (events, _events_rx) = mpsc::sync_channel(100_000);
+    let config = ControlConfig {
+        realtime: false,
+        ..ControlConfig::default()
+    };
+    let (control, handles) = ControlLoop::new(Box::new(fake.clone()), config, events).unwrap();
+    let header = control.record_header();
+    let header_bytes = serde_json::to_vec(&header).unwrap().len() + 1;
+    let (recorder, sink) = Recorder::to_writer(
+        Box::new(FillsUp {
+            left: Arc::new(Mutex::new(header_bytes + 20_000)),
+        }),
+        &header,
+        64,
+    )
+    .unwrap();
+    let mut control = control;
+    control.record_into(sink);
+    let mut s = Session {
+        control,
+        handles,
+        fake,
+        t: Timestamp::from_secs_f64(1.0),
+        sequence: 0,
+    };
+    assert_eq!(recorder.health().error, None);
+    let started = std::time::Instant::now();
+    while recorder.health().error.is_none() {
+        s.tick(None, false);
+        assert!(
+            started.elapsed() < Duration::from_secs(10),
+            "the writer's failure never showed"
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let health = recorder.health();
+    assert!(
+        health
+            .error
+            .as_deref()
+            .unwrap()
+            .contains("No space left on device"),
+        "{health:?}"
+    );
+    // The loop is unaffected.
+    assert_eq!(s.tick(None, false), GateState::Idle);
+    s.control.shutdown(s.t);
+    drop(s);
+    assert!(
+        recorder.finish().is_err(),
+        "a failed record does not finish cleanly"
+    );
+}

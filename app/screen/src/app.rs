@@ -474,6 +474,7 @@ impl ConsoleApp {
             },
             message_error: self.message_error.clone(),
             log_path: self.log.path().map(std::path::Path::to_path_buf),
+            record: self.pipeline.as_ref().and_then(Pipeline::record_health),
             stale_after_s: self.stale_after_s,
         }
     }

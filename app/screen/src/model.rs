@@ -13,6 +13,7 @@ use srt_core::time::Timestamp;
 use srt_runtime::factory::{TaskId, TaskInfo};
 use srt_runtime::messages::{ControlSnapshot, InferenceStatus, PolicySource};
 use srt_runtime::policy::PolicyDescription;
+use srt_runtime::record::RecordHealth;
 use srt_widgets::{FeedImage, FeedLayers, FeedProjection};
 
 /// One entry of the policy picker.
@@ -90,6 +91,8 @@ pub struct ScreenModel<'a> {
     pub message_error: Option<String>,
     /// The session log's file, if it writes one.
     pub log_path: Option<PathBuf>,
+    /// The control record, while one is written: its file, drops and the writer's failure.
+    pub record: Option<RecordHealth>,
     /// Frames older than this show as stale, seconds.
     pub stale_after_s: f64,
 }

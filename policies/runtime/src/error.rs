@@ -50,6 +50,23 @@ pub enum BundleError {
     /// stored outputs than its `[parity]` tolerance: on this machine it is another policy.
     #[error(transparent)]
     Deviates(Box<Deviation>),
+    /// The bundle stores no parity outputs, but it is one that must prove itself: derived
+    /// (quantized), made for an engine, or run on an engine other than ONNX Runtime's fp32
+    /// CPU reference.
+    #[error(
+        "{}: refused: it stores no parity outputs (parity/parity.json), so it cannot show that \
+on {engine} it is the policy it was trained as ({why}); re-export it with \
+policies/tools/export.py (or quantize.py), which store them",
+        dir.display()
+    )]
+    Unproven {
+        /// The bundle.
+        dir: PathBuf,
+        /// The engine it would run on.
+        engine: String,
+        /// Why it must prove itself.
+        why: String,
+    },
     /// The bundle's parity input did not give a decodable chunk on its engine.
     #[error("{}: refused: on {engine} its parity input {message}; {instead}", dir.display())]
     ParityFailed {
@@ -70,12 +87,14 @@ pub enum BundleError {
 /// A bundle whose parity input decodes too far from its stored outputs on its engine.
 #[derive(Debug, Error)]
 #[error(
-    "{}: refused: on {engine} ({machine}) its parity input decodes {} mm and {}° from its \
-stored fp32 outputs ({relative_pct:.1} % of their RMS), beyond the bundle's tolerance of \
-{max_position_mm} mm and {max_rotation_deg}° (manifest.toml [parity]); {instead}",
+    "{}: refused: on {engine} ({machine}) its parity input decodes {} mm and {}° (jaw {}°) \
+from its stored fp32 outputs ({relative_pct:.1} % of their RMS), beyond the bundle's tolerance \
+of {max_position_mm} mm and {max_rotation_deg}° (jaw {max_jaw_deg}°) (manifest.toml [parity]); \
+{instead}",
     dir.display(),
     measured(*position_mm),
-    measured(*rotation_deg)
+    measured(*rotation_deg),
+    measured(*jaw_deg)
     )]
 pub struct Deviation {
     /// The bundle.
@@ -88,12 +107,16 @@ pub struct Deviation {
     pub position_mm: f64,
     /// Largest rotation difference of a decoded target, degrees.
     pub rotation_deg: f64,
+    /// Largest jaw angle difference of a decoded target, degrees.
+    pub jaw_deg: f64,
     /// Largest output difference over the stored outputs' RMS, percent.
     pub relative_pct: f64,
     /// The tolerance, mm.
     pub max_position_mm: f64,
     /// The tolerance, degrees.
     pub max_rotation_deg: f64,
+    /// The jaw's tolerance, degrees.
+    pub max_jaw_deg: f64,
     /// What to load instead.
     pub instead: String,
 }

@@ -50,6 +50,7 @@
 //! [parity]                          # optional: the check on load (these are the defaults)
 //! max_position_mm = 0.5             # decoded targets vs the stored outputs, worst target
 //! max_rotation_deg = 0.5
+//! max_jaw_deg = 0.5
 //! ```
 //!
 //! `[provenance] derived_from` names the fp32 reference a derived bundle (an int8 one) was
@@ -57,7 +58,9 @@
 //! `policies/tools/export.py` writes them) holds PyTorch's fp32 outputs for the fixed
 //! parity input ([`crate::parity::parity_input`]); on load the bundle runs that input on the
 //! engine it will use and is refused beyond `[parity]` (see [`crate::parity`]). A bundle
-//! with no `parity/` loads unchecked, and says so.
+//! with no `parity/` loads unchecked, and says so, only where nothing is in doubt: an fp32
+//! bundle (no `derived_from`, no `[runtime]` provider) on the CPU provider; anything else
+//! without parity data is refused.
 //!
 //! A Diffusion Policy bundle has `[graphs.encoder]` (images → `global_cond` `[1, D]`),
 //! `[graphs.noise_predictor]` (`sample` `[1, chunk, 20]`, `timestep` `[1]` int64,
@@ -360,6 +363,13 @@ pub const DEFAULT_PARITY_POSITION_MM: f64 = 0.5;
 /// Default [`ParitySpec::max_rotation_deg`], as [`DEFAULT_PARITY_POSITION_MM`].
 pub const DEFAULT_PARITY_ROTATION_DEG: f64 = 0.5;
 
+/// Default [`ParitySpec::max_jaw_deg`], as [`DEFAULT_PARITY_ROTATION_DEG`].
+pub const DEFAULT_PARITY_JAW_DEG: f64 = 0.5;
+
+fn default_parity_jaw_deg() -> f64 {
+    DEFAULT_PARITY_JAW_DEG
+}
+
 fn default_parity_position_mm() -> f64 {
     DEFAULT_PARITY_POSITION_MM
 }
@@ -380,6 +390,9 @@ pub struct ParitySpec {
     /// Largest rotation difference, degrees ([`DEFAULT_PARITY_ROTATION_DEG`] if absent).
     #[serde(default = "default_parity_rotation_deg")]
     pub max_rotation_deg: f64,
+    /// Largest jaw angle difference, degrees ([`DEFAULT_PARITY_JAW_DEG`] if absent).
+    #[serde(default = "default_parity_jaw_deg")]
+    pub max_jaw_deg: f64,
 }
 
 impl Default for ParitySpec {
@@ -387,6 +400,7 @@ impl Default for ParitySpec {
         ParitySpec {
             max_position_mm: DEFAULT_PARITY_POSITION_MM,
             max_rotation_deg: DEFAULT_PARITY_ROTATION_DEG,
+            max_jaw_deg: DEFAULT_PARITY_JAW_DEG,
         }
     }
 }
@@ -513,6 +527,7 @@ impl Manifest {
         for (field, v) in [
             ("parity.max_position_mm", self.parity.max_position_mm),
             ("parity.max_rotation_deg", self.parity.max_rotation_deg),
+            ("parity.max_jaw_deg", self.parity.max_jaw_deg),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(BundleError::field(path, field, "a finite number > 0", v));

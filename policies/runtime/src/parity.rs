@@ -9,8 +9,13 @@
 //! step count), de-normalises and decodes its output and the stored one against the
 //! identity pose of each arm, and is refused if any target differs by more than the
 //! manifest's `[parity]` tolerance (default 0.5 mm and 0.5°, the project's goal for its
-//! fastest path), with the numbers, naming the fp32 bundle to use instead. A bundle with
-//! no `parity/parity.json` loads unchecked and says so.
+//! fastest path; the jaw 0.5°), with the numbers, naming the fp32 bundle (or engine) to
+//! use instead. A bundle with no `parity/parity.json` loads unchecked, and says so, only if
+//! nothing is in doubt: an fp32 bundle (neither derived nor made for an engine) on the CPU
+//! provider. Any other bundle without parity data is refused.
+//!
+//! A Diffusion Policy bundle is checked at the DDIM step count its parity data stores (the
+//! exporter's 10), which is not always the count it serves at: the report says both.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -34,6 +39,10 @@ pub struct ParityReport {
     pub position_mm: f64,
     /// Largest rotation difference, degrees.
     pub rotation_deg: f64,
+    /// Largest jaw angle difference, degrees.
+    pub jaw_deg: f64,
+    /// Diffusion Policy: the DDIM steps the check ran.
+    pub ddim_steps: Option<u32>,
     /// Largest output difference over the stored outputs' RMS.
     pub relative: f64,
     /// The tolerance it was held to.
@@ -45,13 +54,19 @@ pub struct ParityReport {
 impl ParityReport {
     /// One line for the operator.
     pub fn describe(&self) -> String {
+        let steps = self
+            .ddim_steps
+            .map(|n| format!(" at {n} DDIM steps"))
+            .unwrap_or_default();
         format!(
-            "{:.4} mm, {:.4}° from the stored fp32 outputs ({:.2} % of their RMS; tolerance {} mm, {}°), checked on load in {:.0} ms",
+            "{:.4} mm, {:.4}°, jaw {:.4}° from the stored fp32 outputs ({:.2} % of their RMS; tolerance {} mm, {}°, jaw {}°), checked on load{steps} in {:.0} ms",
             self.position_mm,
             self.rotation_deg,
+            self.jaw_deg,
             self.relative * 100.0,
             self.tolerance.max_position_mm,
             self.tolerance.max_rotation_deg,
+            self.tolerance.max_jaw_deg,
             self.duration_s * 1e3
         )
     }
@@ -75,7 +90,13 @@ pub fn machine() -> String {
 fn instead(bundle: &PolicyBundle) -> String {
     let from = &bundle.manifest().provenance.derived_from;
     if from.is_empty() {
-        return "use the fp32 reference bundle".to_owned();
+        // It is the fp32 bundle itself: what is left to change is the engine.
+        return if bundle.engine().provider == crate::runtime::Provider::Cpu {
+            "it is itself an fp32 bundle on the fp32 CPU engine: re-export it from its checkpoint (policies/tools/export.py)".to_owned()
+        } else {
+            "run it on ONNX Runtime's fp32 CPU engine instead ([policies] provider = \"cpu\")"
+                .to_owned()
+        };
     }
     let sibling = bundle.dir().parent().map(|p| p.join(from));
     match sibling {
@@ -87,21 +108,50 @@ fn instead(bundle: &PolicyBundle) -> String {
     }
 }
 
-/// Largest position (mm) and rotation (degrees) difference of two decoded chunks.
+/// Largest position (mm), rotation (degrees) and jaw angle (degrees) difference of two
+/// decoded chunks, over every step and both arms. NaN propagates (it never passes a check).
 pub fn decoded_difference(
     a: &[srt_core::frames::BimanualTarget],
     b: &[srt_core::frames::BimanualTarget],
-) -> (f64, f64) {
-    let mut worst: (f64, f64) = (0.0, 0.0);
+) -> (f64, f64, f64) {
+    let worse = |w: f64, v: f64| if v.is_nan() || v > w { v } else { w };
+    let mut worst: (f64, f64, f64) = (0.0, 0.0, 0.0);
     for (p, q) in a.iter().zip(b) {
         for arm in ArmId::ALL {
-            let (x, y) = (p.get(arm).camera_from_tool, q.get(arm).camera_from_tool);
-            let mm = (x.translation.vector - y.translation.vector).norm() * 1000.0;
-            let deg = x.rotation.angle_to(&y.rotation).to_degrees();
-            worst = (worst.0.max(mm), worst.1.max(deg));
+            let (x, y) = (p.get(arm), q.get(arm));
+            let (xp, yp) = (x.camera_from_tool, y.camera_from_tool);
+            let mm = (xp.translation.vector - yp.translation.vector).norm() * 1000.0;
+            let deg = xp.rotation.angle_to(&yp.rotation).to_degrees();
+            let jaw_deg = (x.jaw_rad - y.jaw_rad).abs().to_degrees();
+            worst = (
+                worse(worst.0, mm),
+                worse(worst.1, deg),
+                worse(worst.2, jaw_deg),
+            );
         }
     }
     worst
+}
+
+/// Why a bundle without parity data may not load unchecked, or `None` if it may.
+fn must_prove_itself(bundle: &PolicyBundle) -> Option<String> {
+    let m = bundle.manifest();
+    if !m.provenance.derived_from.is_empty() {
+        return Some(format!(
+            "it is derived from `{}`",
+            m.provenance.derived_from
+        ));
+    }
+    if let Some(p) = m.runtime.provider {
+        return Some(format!("it was made for {}", p.label()));
+    }
+    let engine = bundle.engine().provider;
+    (engine != crate::runtime::Provider::Cpu).then(|| {
+        format!(
+            "it would run on {}, not the fp32 CPU reference",
+            engine.label()
+        )
+    })
 }
 
 /// Largest difference over `reference`'s RMS.
@@ -122,7 +172,14 @@ pub(crate) fn check(bundle: &mut PolicyBundle) -> Result<Option<ParityReport>, B
     let dir = bundle.dir().join(PARITY_DIR);
     let index_path = dir.join(PARITY_INDEX);
     if !index_path.is_file() {
-        return Ok(None);
+        return match must_prove_itself(bundle) {
+            None => Ok(None),
+            Some(why) => Err(BundleError::Unproven {
+                dir: bundle.dir().to_path_buf(),
+                engine: bundle.engine().provider.label().to_owned(),
+                why,
+            }),
+        };
     }
     let started = Instant::now();
     let text = std::fs::read_to_string(&index_path).map_err(|source| BundleError::Io {
@@ -155,6 +212,7 @@ pub(crate) fn check(bundle: &mut PolicyBundle) -> Result<Option<ParityReport>, B
         Ok((path, data))
     };
     let images = parity_input(bundle.image_len());
+    let mut checked_steps = None;
     let ((reference_path, reference), out) = match bundle.manifest().kind {
         PolicyKind::Act => (read("actions")?, bundle.infer_normalized(&images, &[])),
         PolicyKind::Diffusion => {
@@ -181,6 +239,7 @@ pub(crate) fn check(bundle: &mut PolicyBundle) -> Result<Option<ParityReport>, B
                 ));
             }
             let saved = bundle.ddim_steps();
+            checked_steps = Some(steps);
             bundle.set_ddim_steps(steps);
             let out = bundle.infer_normalized(&images, &noise);
             bundle.set_ddim_steps(saved);
@@ -220,26 +279,33 @@ pub(crate) fn check(bundle: &mut PolicyBundle) -> Result<Option<ParityReport>, B
     bundle
         .decode(&out, &anchor, &mut got)
         .map_err(|e| failed(format!("gave a chunk that does not decode: {e}")))?;
-    let (position_mm, rotation_deg) = decoded_difference(&got, &want);
+    let (position_mm, rotation_deg, jaw_deg) = decoded_difference(&got, &want);
     let relative = relative_difference(&out, &reference);
     let tolerance = bundle.manifest().parity;
     // NaN never passes.
-    if !(position_mm <= tolerance.max_position_mm && rotation_deg <= tolerance.max_rotation_deg) {
+    if !(position_mm <= tolerance.max_position_mm
+        && rotation_deg <= tolerance.max_rotation_deg
+        && jaw_deg <= tolerance.max_jaw_deg)
+    {
         return Err(BundleError::Deviates(Box::new(crate::error::Deviation {
             dir: bundle.dir().to_path_buf(),
             engine,
             machine: machine(),
             position_mm,
             rotation_deg,
+            jaw_deg,
             relative_pct: relative * 100.0,
             max_position_mm: tolerance.max_position_mm,
             max_rotation_deg: tolerance.max_rotation_deg,
+            max_jaw_deg: tolerance.max_jaw_deg,
             instead: instead(bundle),
         })));
     }
     Ok(Some(ParityReport {
         position_mm,
         rotation_deg,
+        jaw_deg,
+        ddim_steps: checked_steps,
         relative,
         tolerance,
         duration_s: started.elapsed().as_secs_f64(),

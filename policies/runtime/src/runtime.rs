@@ -375,9 +375,20 @@ impl Provider {
 
 /// Whether the loaded library was built with `provider` (the CPU provider is in every
 /// build). A build that has it may still fail to start it (CUDA without a GPU): that is an
-/// error when the session is made.
+/// error when the session is made. Asked before any library is loaded (which would make
+/// `ort` panic), it says so.
 pub fn provider_available(provider: Provider) -> Result<bool, String> {
     use ort::ep::ExecutionProvider as _;
+    match LOADED.get() {
+        Some(Ok(_)) => {}
+        Some(Err(e)) => return Err(e.to_string()),
+        None => {
+            return Err(
+                "ONNX Runtime's library is not loaded yet: load a bundle (or call ensure_loaded) first"
+                    .to_owned(),
+            );
+        }
+    }
     let available = match provider {
         Provider::Cpu => Ok(true),
         Provider::Cuda => ort::ep::CUDA::is_available(),

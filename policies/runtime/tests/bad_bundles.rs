@@ -34,6 +34,19 @@ fn copy_of(name: &str, case: &str) -> tempfile::TempDir {
             std::fs::copy(entry.path(), dir.path().join(entry.file_name())).unwrap();
         }
     }
+    // The parity data too: a bundle made for an engine must prove itself on load.
+    let parity = bundles().join(name).join("parity");
+    if parity.is_dir() {
+        std::fs::create_dir_all(dir.path().join("parity")).unwrap();
+        for entry in std::fs::read_dir(parity).unwrap() {
+            let entry = entry.unwrap();
+            std::fs::copy(
+                entry.path(),
+                dir.path().join("parity").join(entry.file_name()),
+            )
+            .unwrap();
+        }
+    }
     dir
 }
 

@@ -1,5 +1,5 @@
-//! Every bundle the project ships loads in any order in one process (ONNX Runtime's library
-//! is loaded once, for the console's provider): `act_tiny`, `dp_tiny`, and a bundle made for
+//! Every bundle the project ships loads in any order, each order in a process of its own
+//! (ONNX Runtime's library is loaded once per process, for the console's provider): `act_tiny`, `dp_tiny`, and a bundle made for
 //! OpenVINO bf16 (a copy of `act_tiny` with the `[runtime]` section and provenance that
 //! `quantize.py` writes). Where the library lacks the provider a bundle prefers, the bundle
 //! runs on what it has and its engine says why; each bundle also passes its parity check on
@@ -68,63 +68,101 @@ fn permutations<T: Clone>(items: &[T]) -> Vec<Vec<T>> {
     out
 }
 
+/// Set in a child process: the order (indices into the bundles) it loads.
+const ORDER_ENV: &str = "SRT_LOAD_ORDER";
+
+/// Runs this test binary's `test` alone in a child process loading `order`: the library is
+/// chosen once per process, so each order gets a process of its own (in one process every
+/// order after the first would find the library already chosen).
+fn in_child(test: &str, order: &[usize]) {
+    let order_text: Vec<String> = order.iter().map(usize::to_string).collect();
+    let out = std::process::Command::new(std::env::current_exe().unwrap())
+        .args([test, "--exact", "--nocapture", "--test-threads=1"])
+        .env(ORDER_ENV, order_text.join(","))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success() && stdout.contains("test result: ok. 1 passed"),
+        "order {order:?} failed:\n{stdout}\n{stderr}"
+    );
+    println!("order {order:?}:\n{stdout}");
+}
+
+/// The order this process loads, if it is a child.
+fn child_order() -> Option<Vec<usize>> {
+    std::env::var(ORDER_ENV)
+        .ok()
+        .map(|s| s.split(',').map(|i| i.parse().unwrap()).collect())
+}
+
 #[test]
 fn every_shipped_bundle_loads_in_every_order_with_the_engine_it_says() {
+    const TEST: &str = "every_shipped_bundle_loads_in_every_order_with_the_engine_it_says";
+    let Some(order) = child_order() else {
+        let orders = permutations(&[0_usize, 1, 2]);
+        assert_eq!(orders.len(), 6);
+        for order in &orders {
+            in_child(TEST, order);
+        }
+        return;
+    };
     let tmp = tempfile::tempdir().unwrap();
     let bundles = [
         shipped("act_tiny"),
         shipped("dp_tiny"),
         openvino_bundle(tmp.path()),
     ];
-    let orders = permutations(&bundles);
-    assert_eq!(orders.len(), 6);
     // The console's own setting, as `assets/config/console.toml` ships it.
     let options = RuntimeOptions::default();
-    for order in &orders {
-        let mut loaded = Vec::new();
-        for dir in order {
-            let b = PolicyBundle::load(dir, &options).unwrap_or_else(|e| {
-                panic!("{} in order {order:?}: {e}", dir.display());
-            });
-            loaded.push(b);
-        }
-        for b in &loaded {
-            let name = b.manifest().name.as_str();
-            let engine = b.engine();
-            let described = engine.describe();
-            println!("{name}: {described}");
-            let parity = b
-                .parity()
-                .unwrap_or_else(|| panic!("{name} was not checked"));
-            println!("  parity: {}", parity.describe());
-            if name == "act_tiny_openvino" {
-                if provider_available(Provider::OpenVinoBf16).unwrap() {
-                    assert_eq!(engine.provider, Provider::OpenVinoBf16, "{described}");
-                    assert!(
-                        described.contains("the bundle's [runtime] provider openvino_bf16"),
-                        "{described}"
-                    );
-                } else {
-                    assert_eq!(engine.provider, Provider::Cpu, "{described}");
-                    for part in [
-                        "CPU",
-                        "the console's provider cpu",
-                        "the bundle prefers openvino_bf16, but this process's ONNX Runtime (",
-                        "chosen for the cpu provider) has no OpenVINO provider",
-                    ] {
-                        assert!(described.contains(part), "{part:?} not in {described}");
-                    }
-                }
+    let mut loaded = Vec::new();
+    for &i in &order {
+        let dir = &bundles[i];
+        let b = PolicyBundle::load(dir, &options).unwrap_or_else(|e| {
+            panic!("{} in order {order:?}: {e}", dir.display());
+        });
+        loaded.push(b);
+    }
+    for b in &loaded {
+        let name = b.manifest().name.as_str();
+        let engine = b.engine();
+        let described = engine.describe();
+        println!("{name}: {described}");
+        let parity = b
+            .parity()
+            .unwrap_or_else(|| panic!("{name} was not checked"));
+        println!("  parity: {}", parity.describe());
+        if name == "act_tiny_openvino" {
+            if provider_available(Provider::OpenVinoBf16).unwrap() {
+                assert_eq!(engine.provider, Provider::OpenVinoBf16, "{described}");
+                assert!(
+                    described.contains("the bundle's [runtime] provider openvino_bf16"),
+                    "{described}"
+                );
             } else {
                 assert_eq!(engine.provider, Provider::Cpu, "{described}");
-                assert_eq!(engine.reason, "the console's provider cpu");
+                for part in [
+                    "CPU",
+                    "the console's provider cpu",
+                    "the bundle prefers openvino_bf16, but this process's ONNX Runtime (",
+                    "chosen for the cpu provider) has no OpenVINO provider",
+                ] {
+                    assert!(described.contains(part), "{part:?} not in {described}");
+                }
             }
+        } else {
+            assert_eq!(engine.provider, Provider::Cpu, "{described}");
+            assert_eq!(engine.reason, "the console's provider cpu");
         }
     }
 }
 
 #[test]
 fn the_console_s_own_provider_falls_back_too_and_says_so() {
+    if child_order().is_some() {
+        return;
+    }
     let options = RuntimeOptions {
         provider: Provider::Cuda,
         ..RuntimeOptions::default()
@@ -145,6 +183,9 @@ fn the_console_s_own_provider_falls_back_too_and_says_so() {
 
 #[test]
 fn with_bundle_preferences_off_the_console_s_provider_runs_and_the_reason_says_so() {
+    if child_order().is_some() {
+        return;
+    }
     let tmp = tempfile::tempdir().unwrap();
     let options = RuntimeOptions {
         bundle_provider: false,

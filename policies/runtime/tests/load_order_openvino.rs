@@ -47,8 +47,36 @@ fn openvino_bundle(root: &Path) -> PathBuf {
     dir
 }
 
+/// Set in a child process: the order (indices into the bundles) it loads.
+const ORDER_ENV: &str = "SRT_LOAD_ORDER";
+
+/// Set where the OpenVINO build must be there (CI installs it): its absence then fails
+/// instead of testing the CPU fallback.
+const REQUIRE_ENV: &str = "SRT_REQUIRE_OPENVINO";
+
+const TEST: &str = "with_the_console_on_openvino_every_order_loads_each_on_the_engine_it_says";
+
 #[test]
 fn with_the_console_on_openvino_every_order_loads_each_on_the_engine_it_says() {
+    let Ok(order) = std::env::var(ORDER_ENV) else {
+        // Each order in a process of its own: the library is chosen once per process.
+        for order in ["0,1,2", "0,2,1", "1,0,2", "1,2,0", "2,0,1", "2,1,0"] {
+            let out = std::process::Command::new(std::env::current_exe().unwrap())
+                .args([TEST, "--exact", "--nocapture", "--test-threads=1"])
+                .env(ORDER_ENV, order)
+                .output()
+                .unwrap();
+            let stdout = String::from_utf8_lossy(&out.stdout);
+            let stderr = String::from_utf8_lossy(&out.stderr);
+            assert!(
+                out.status.success() && stdout.contains("test result: ok. 1 passed"),
+                "order {order} failed:\n{stdout}\n{stderr}"
+            );
+            println!("order {order}:\n{stdout}");
+        }
+        return;
+    };
+    let order: Vec<usize> = order.split(',').map(|i| i.parse().unwrap()).collect();
     let tmp = tempfile::tempdir().unwrap();
     let bundles = [
         shipped("act_tiny"),
@@ -59,38 +87,43 @@ fn with_the_console_on_openvino_every_order_loads_each_on_the_engine_it_says() {
         provider: Provider::OpenVinoFp32,
         ..RuntimeOptions::default()
     };
-    let orders: [[usize; 3]; 6] = [
-        [0, 1, 2],
-        [0, 2, 1],
-        [1, 0, 2],
-        [1, 2, 0],
-        [2, 0, 1],
-        [2, 1, 0],
-    ];
-    for order in orders {
-        for i in order {
-            let b = PolicyBundle::load(&bundles[i], &options)
-                .unwrap_or_else(|e| panic!("{} in order {order:?}: {e}", bundles[i].display()));
-            let name = b.manifest().name.clone();
-            let described = b.engine().describe();
-            println!("{name}: {described}");
-            println!("  parity: {}", b.parity().expect("checked").describe());
-            if provider_available(Provider::OpenVinoFp32).unwrap() {
-                let want = if name == "act_tiny_openvino" {
-                    Provider::OpenVinoBf16
-                } else {
-                    Provider::OpenVinoFp32
-                };
-                assert_eq!(b.provider(), want, "{described}");
+    let loaded: Vec<PolicyBundle> = order
+        .iter()
+        .map(|&i| {
+            PolicyBundle::load(&bundles[i], &options)
+                .unwrap_or_else(|e| panic!("{} in order {order:?}: {e}", bundles[i].display()))
+        })
+        .collect();
+    // Asked once the library is loaded (for the first provider: the console's).
+    let openvino = provider_available(Provider::OpenVinoFp32).unwrap();
+    assert!(
+        openvino || std::env::var_os(REQUIRE_ENV).is_none(),
+        "{REQUIRE_ENV} is set but this process's ONNX Runtime has no OpenVINO provider \
+         (policies/tools/setup.sh --openvino makes .venv-openvino/)"
+    );
+    if !openvino {
+        println!("no OpenVINO build of ONNX Runtime: testing the CPU fallback");
+    }
+    for b in loaded {
+        let name = b.manifest().name.clone();
+        let described = b.engine().describe();
+        println!("{name}: {described}");
+        println!("  parity: {}", b.parity().expect("checked").describe());
+        if openvino {
+            let want = if name == "act_tiny_openvino" {
+                Provider::OpenVinoBf16
             } else {
-                assert_eq!(b.provider(), Provider::Cpu, "{described}");
-                assert!(
-                    described.contains(
-                        "the console asks for openvino_fp32, but this process's ONNX Runtime ("
-                    ) && described.ends_with("has no OpenVINO provider"),
-                    "{described}"
-                );
-            }
+                Provider::OpenVinoFp32
+            };
+            assert_eq!(b.provider(), want, "{described}");
+        } else {
+            assert_eq!(b.provider(), Provider::Cpu, "{described}");
+            assert!(
+                described.contains(
+                    "the console asks for openvino_fp32, but this process's ONNX Runtime ("
+                ) && described.ends_with("has no OpenVINO provider"),
+                "{described}"
+            );
         }
     }
 }

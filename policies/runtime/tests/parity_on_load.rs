@@ -111,8 +111,8 @@ fn stored_outputs_the_engine_does_not_reproduce_refuse_the_bundle_with_the_numbe
         dir.display().to_string().as_str(),
         "refused: on CPU (ONNX Runtime's CPU provider, fp32) (",
         "its parity input decodes 1.000 mm and ",
-        "° from its stored fp32 outputs (13.3 % of their RMS)",
-        "beyond the bundle's tolerance of 0.5 mm and 0.5° (manifest.toml [parity])",
+        "from its stored fp32 outputs (13.3 % of their RMS)",
+        "beyond the bundle's tolerance of 0.5 mm and 0.5° (jaw 0.5°) (manifest.toml [parity])",
         "use the fp32 bundle it was derived from, `act_tiny`",
     ] {
         assert!(e.contains(part), "{part:?} not in: {e}");
@@ -134,19 +134,19 @@ fn a_tolerance_tighter_than_the_engine_refuses_it_and_a_looser_one_loads_it() {
     let e = refusal(&dir);
     println!("{e}");
     assert!(
-        e.contains(&format!(
-            "and {:.2e}° from its stored fp32 outputs",
-            measured.rotation_deg
-        )),
+        e.contains(&format!("and {:.2e}° (jaw ", measured.rotation_deg)),
         "{e}"
     );
     assert!(
         e.contains(&format!(
-            "beyond the bundle's tolerance of 0.5 mm and {tight}°"
+            "beyond the bundle's tolerance of 0.5 mm and {tight}° (jaw 0.5°)"
         )),
         "{e}"
     );
-    assert!(e.contains("use the fp32 reference bundle"), "{e}");
+    assert!(
+        e.contains("it is itself an fp32 bundle on the fp32 CPU engine"),
+        "{e}"
+    );
     assert!(matches!(
         PolicyBundle::load(&dir, &RuntimeOptions::default()),
         Err(BundleError::Deviates(d))
@@ -206,4 +206,87 @@ fn broken_parity_data_names_the_file() {
     std::fs::write(dir.join("parity/parity.json"), "{\"tensors\": {}}").unwrap();
     let e = refusal(&dir);
     assert!(e.contains("field `tensors.actions.file`"), "{e}");
+}
+
+/// `act_tiny` with its action head's bias changed by `delta` at output entry `entry` (the
+/// stored parity outputs left as they are): the engine now computes another policy.
+fn with_head_bias(root: &Path, entry: usize, delta: f32) -> PathBuf {
+    let dir = copy(root, "act_tiny", |m| m);
+    let mut bias = [0.0_f32; 20];
+    for i in [3, 7, 13, 17] {
+        bias[i] = 1.0;
+    }
+    let pattern: Vec<u8> = bias.iter().flat_map(|v| v.to_le_bytes()).collect();
+    let mut onnx = std::fs::read(dir.join("act.onnx")).unwrap();
+    let at = onnx
+        .windows(pattern.len())
+        .position(|w| w == pattern.as_slice())
+        .expect("the head's bias is in act_tiny/act.onnx");
+    bias[entry] += delta;
+    let changed: Vec<u8> = bias.iter().flat_map(|v| v.to_le_bytes()).collect();
+    onnx[at..at + pattern.len()].copy_from_slice(&changed);
+    std::fs::write(dir.join("act.onnx"), onnx).unwrap();
+    dir
+}
+
+#[test]
+fn a_network_that_computes_another_policy_is_refused_jaw_and_second_arm_included() {
+    let tmp = tempfile::tempdir().unwrap();
+    // PSM2's jaw (entry 19) only: positions and rotations are untouched.
+    let jaw = with_head_bias(&tmp.path().join("jaw"), 19, 0.5);
+    match PolicyBundle::load(&jaw, &RuntimeOptions::default()) {
+        Err(BundleError::Deviates(d)) => {
+            println!("{d}");
+            assert!(d.jaw_deg > d.max_jaw_deg, "{d:?}");
+            assert!(d.position_mm < 0.01 && d.rotation_deg < 0.01, "{d:?}");
+            assert!(d.to_string().contains("(jaw "), "{d}");
+        }
+        other => panic!("not refused for its jaw: {:?}", other.err()),
+    }
+    // PSM2's x (entry 10), a twelfth of a std: about 1 mm at every step.
+    let x = with_head_bias(&tmp.path().join("x"), 10, 1.0 / 12.0);
+    match PolicyBundle::load(&x, &RuntimeOptions::default()) {
+        Err(BundleError::Deviates(d)) => {
+            assert!(d.position_mm > d.max_position_mm, "{d:?}");
+            assert!(d.jaw_deg < 0.01, "{d:?}");
+        }
+        other => panic!("not refused for PSM2's position: {:?}", other.err()),
+    }
+    // The same change within tolerance loads, and the report says how far it was.
+    let small = with_head_bias(&tmp.path().join("small"), 10, 0.1 / 12.0);
+    let b = PolicyBundle::load(&small, &RuntimeOptions::default()).unwrap();
+    let p = b.parity().unwrap();
+    assert!(p.position_mm > 0.05 && p.position_mm < 0.5, "{p:?}");
+}
+
+#[test]
+fn a_derived_bundle_without_parity_data_is_refused_an_fp32_one_on_cpu_loads_unchecked() {
+    let tmp = tempfile::tempdir().unwrap();
+    let derived = copy(&tmp.path().join("derived"), "act_tiny", |m| {
+        m.replacen(
+            "[provenance]\n",
+            "[provenance]\nderived_from = \"act_tiny\"\n",
+            1,
+        )
+    });
+    std::fs::remove_dir_all(derived.join("parity")).unwrap();
+    let e = refusal(&derived);
+    assert!(
+        e.contains("refused: it stores no parity outputs")
+            && e.contains("it is derived from `act_tiny`"),
+        "{e}"
+    );
+    let made_for = copy(&tmp.path().join("made_for"), "act_tiny", |m| {
+        format!("{m}\n[runtime]\nprovider = \"openvino_bf16\"\n")
+    });
+    std::fs::remove_dir_all(made_for.join("parity")).unwrap();
+    let e = refusal(&made_for);
+    assert!(e.contains("it was made for"), "{e}");
+    let plain = copy(&tmp.path().join("plain"), "act_tiny", |m| m);
+    std::fs::remove_dir_all(plain.join("parity")).unwrap();
+    let b = PolicyBundle::load(&plain, &RuntimeOptions::default()).unwrap();
+    assert!(
+        b.parity().is_none(),
+        "an fp32 bundle on the CPU loads unchecked"
+    );
 }

@@ -1,6 +1,7 @@
 //! `srt-console replay LOG`: replays a control record through the control loop on a manual
 //! clock and prints whether it sent the same commands, bit for bit, or where it first did
-//! not (exit status 1).
+//! not (exit status 1). An incomplete record (no end line, or a last tick cut) is exit
+//! status 1 too, unless `--allow-incomplete`.
 
 use std::path::PathBuf;
 
@@ -14,6 +15,10 @@ use srt_runtime::replay::replay;
 pub struct ReplayArgs {
     /// The control record (`sessions/control-<unix time>.jsonl`).
     pub log: PathBuf,
+    /// Exit 0 for an incomplete record whose ticks all replay identically (no end line, or
+    /// a last tick that cannot be read); without it that is exit status 1.
+    #[arg(long)]
+    pub allow_incomplete: bool,
 }
 
 /// Replays the record and prints the verdict.
@@ -26,6 +31,12 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     }
     if report.divergence.is_some() {
         bail!("the replay of {} diverged", args.log.display());
+    }
+    if !report.complete() && !args.allow_incomplete {
+        bail!(
+            "{} is incomplete: what is there replays identically, but the session did not end in it (--allow-incomplete accepts that)",
+            args.log.display()
+        );
     }
     Ok(())
 }

@@ -378,7 +378,14 @@ impl SafetyGate {
                     sampled_at,
                 });
         let now = input.now;
-        for sample in input.deadman.iter().copied().chain(operator_present) {
+        // The presence sensor is the robot's to report (in its state): a message claiming
+        // it (from the GUI, a script, a headless runner) never counts.
+        let messages = input
+            .deadman
+            .iter()
+            .copied()
+            .filter(|s| s.source != DeadmanSource::OperatorPresent);
+        for sample in messages.chain(operator_present) {
             let i = source_index(sample.source);
             if !self.configured(sample.source) {
                 // The GUI and the gamepad beat every source they own; only the configured

@@ -537,6 +537,31 @@ fn any_configured_source_released_means_released() {
 }
 
 #[test]
+fn operator_presence_counts_only_from_the_robot_never_from_a_message() {
+    let config = SafetyConfig {
+        deadman_sources: vec![DeadmanSource::OperatorPresent],
+        ..SafetyConfig::default()
+    };
+    let mut f = Fixture::new(config);
+    f.source = DeadmanSource::OperatorPresent;
+    f.robot.operator_present = None;
+    f.tick();
+    f.requests.push(Request::Arm(policy()));
+    f.tick();
+    // A message claiming the operator is present, every tick: ignored.
+    f.deadman = Some(true);
+    f.ticks(5);
+    assert_eq!(f.gate.state(), GateState::Armed);
+    // The robot's own sensor: running.
+    f.deadman = None;
+    for _ in 0..2 {
+        f.robot.operator_present = Some((true, f.now().add_secs_f64(TICK_S)));
+        f.tick();
+    }
+    assert_eq!(f.gate.state(), GateState::Running);
+}
+
+#[test]
 fn future_dated_and_out_of_order_samples_do_not_count() {
     let mut f = Fixture::new(SafetyConfig::default());
     f.tick();

@@ -18,6 +18,22 @@ pub fn show(model: &ScreenModel<'_>, view: &mut ViewState, ui: &mut Ui, height: 
             ),
         );
     }
+    if let Some(record) = &model.record {
+        if let Some(e) = &record.error {
+            ui.colored_label(
+                theme::ERROR,
+                format!("control record STOPPED (nothing more is recorded): {e}"),
+            );
+        } else if record.dropped > 0 {
+            ui.colored_label(
+                theme::WARNING,
+                format!(
+                    "{} control ticks not recorded (the record writer fell behind)",
+                    record.dropped
+                ),
+            );
+        }
+    }
     EventLog::new(model.events)
         .filter(&mut view.event_filter)
         .height(height)

@@ -35,6 +35,15 @@ pub fn show(model: &ScreenModel<'_>, view: &mut ViewState, ui: &mut Ui, out: &mu
     let state = model.state();
     let engaged = state.policy_engaged();
     ui.heading("Setup");
+    // Which robot this is, always in view: a playback or a simulation is never mistaken
+    // for the real arms, nor they for it.
+    if let Some(s) = &model.control {
+        ui.label(
+            egui::RichText::new(format!("Robot: {}", s.backend))
+                .strong()
+                .color(theme::TEXT_STRONG),
+        );
+    }
     let labels: Vec<String> = model.tasks.iter().map(|t| t.label.clone()).collect();
     let mut task_index = model
         .tasks

@@ -363,6 +363,7 @@ pub fn idle_with_policy() -> ScreenModel<'static> {
         gamepad: Ok("no gamepad connected".into()),
         message_error: None,
         log_path: Some(PathBuf::from("/var/log/srt/session-1767225600.jsonl")),
+        record: None,
         stale_after_s: 0.2,
     }
 }
@@ -484,7 +485,7 @@ pub fn fault() -> ScreenModel<'static> {
     model
 }
 
-/// Idle: act_tiny is loaded; the broken bundle, selected after it, was rejected.
+/// Idle: `act_tiny` is loaded; the broken bundle, selected after it, was rejected.
 pub fn rejected_with_old_loaded() -> ScreenModel<'static> {
     let mut model = idle_with_policy();
     model.policy_index = 2;
