@@ -18,6 +18,34 @@ use srt_core::camera::{CameraId, PerCamera};
 use srt_core::frames::{ArmId, Bimanual, Pose, pose_from_parts};
 use srt_core::time::Timestamp;
 
+/// How often [`poll_recv`] looks, milliseconds.
+const POLL_MS: u64 = 2;
+
+/// Waits up to `timeout` for a value from `rx` by looking every 2 ms, never parking on the
+/// channel. Why: a receiver parked in `recv`/`recv_timeout` makes every `try_send` to it
+/// take the channel's internal lock to wake it, and the control thread, at real-time
+/// priority, must never take a lock a normal-priority thread can hold. The consumers of
+/// what the control thread sends (the control record, the session log, taps) poll instead.
+pub fn poll_recv<T>(
+    rx: &std::sync::mpsc::Receiver<T>,
+    timeout: std::time::Duration,
+) -> Result<T, std::sync::mpsc::RecvTimeoutError> {
+    use std::sync::mpsc::{RecvTimeoutError, TryRecvError};
+    let started = std::time::Instant::now();
+    loop {
+        match rx.try_recv() {
+            Ok(value) => return Ok(value),
+            Err(TryRecvError::Disconnected) => return Err(RecvTimeoutError::Disconnected),
+            Err(TryRecvError::Empty) if started.elapsed() >= timeout => {
+                return Err(RecvTimeoutError::Timeout);
+            }
+            Err(TryRecvError::Empty) => {
+                std::thread::sleep(std::time::Duration::from_millis(POLL_MS));
+            }
+        }
+    }
+}
+
 /// Locks `mutex`, ignoring poisoning: every value behind these locks is replaced whole, so a
 /// panic elsewhere cannot leave one half-written.
 pub fn lock<T>(mutex: &Mutex<T>) -> MutexGuard<'_, T> {

@@ -156,6 +156,9 @@ pub struct PoliciesSection {
     pub onnxruntime: Option<PathBuf>,
     /// Execution provider id (`cpu`, `cuda`, `tensor_rt`, `openvino_fp32`, `openvino_bf16`).
     pub provider: String,
+    /// Honour a bundle's own `[runtime] provider` where the library has it (false: every
+    /// bundle runs on `provider`).
+    pub bundle_provider: bool,
     /// Threads per inference session.
     pub threads: usize,
     /// Diffusion Policy's DDIM steps per query (0: the bundle's own).
@@ -168,6 +171,7 @@ impl Default for PoliciesSection {
             dirs: vec![PathBuf::from("policies/bundles")],
             onnxruntime: None,
             provider: "cpu".to_owned(),
+            bundle_provider: true,
             threads: 2,
             ddim_steps: 0,
         }

@@ -224,6 +224,20 @@ fn validate(config: &ControlConfig) -> Result<(), ControlConfigError> {
             });
         }
     }
+    // Allocated up front (a corrupt record header must not ask for terabytes).
+    for (field, value, max) in [
+        ("message_capacity", config.message_capacity, 1 << 16),
+        ("event_capacity", config.event_capacity, 1 << 20),
+        ("history_len", config.history_len, 1 << 20),
+    ] {
+        if value == 0 || value > max {
+            return Err(ControlConfigError::Field {
+                field,
+                value: value as f64,
+                expected: "a capacity from 1 to 65536 (messages) or 1048576 (events, history)",
+            });
+        }
+    }
     if (config.period_s - config.safety.control_period_s).abs() > 1e-9 {
         return Err(ControlConfigError::Field {
             field: "period_s",

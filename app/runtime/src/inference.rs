@@ -171,7 +171,12 @@ fn run(
             && let Some(source) = pending.take()
         {
             match start_loading(context, source.clone()) {
-                Ok(l) => loading = Some(l),
+                Ok(l) => {
+                    // Said here too, not only by the caller: a load that finished between
+                    // the caller's word and this one cleared it.
+                    lock(status).loading = Some(source.label());
+                    loading = Some(l);
+                }
                 Err(reason) => {
                     let mut s = lock(status);
                     s.loading = None;

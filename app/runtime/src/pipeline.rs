@@ -100,7 +100,7 @@ pub fn runtime_options(config: &ConsoleConfig) -> RuntimeOptions {
     RuntimeOptions {
         library: config.policies.onnxruntime.clone(),
         provider: Provider::from_id(&config.policies.provider).unwrap_or(Provider::Cpu),
-        bundle_provider: true,
+        bundle_provider: config.policies.bundle_provider,
         intra_threads: config.policies.threads,
         // The console runs only bundles that prove themselves on this machine.
         check_parity: true,

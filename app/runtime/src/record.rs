@@ -590,7 +590,8 @@ fn write_loop(
     // lines, so a killed console leaves a record that reads up to its last tick.
     let mut line: Vec<u8> = Vec::with_capacity(16 * 1024);
     loop {
-        let mut entry = match entries.recv_timeout(Duration::from_millis(100)) {
+        // Polled, never parked on: the control thread's try_send then never takes a lock.
+        let mut entry = match crate::bus::poll_recv(entries, Duration::from_millis(100)) {
             Ok(entry) => entry,
             Err(RecvTimeoutError::Timeout) => {
                 // The loop is quiet: what was written reaches the file.

@@ -181,7 +181,8 @@ fn write_loop(
     let mut events_open = true;
     let mut notes_open = true;
     while events_open || notes_open {
-        match events.recv_timeout(Duration::from_millis(20)) {
+        // Polled, never parked on: the control thread's try_send then never takes a lock.
+        match crate::bus::poll_recv(events, Duration::from_millis(20)) {
             Ok(event) => {
                 write(&Line::Event(&event), recent);
                 let mut r = lock(recent);

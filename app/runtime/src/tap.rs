@@ -68,12 +68,30 @@ impl<T> std::fmt::Debug for Tap<T> {
 /// One subscriber's end.
 #[derive(Debug)]
 pub struct Subscription<T> {
-    /// Values, in the order they were published.
-    pub receiver: Receiver<T>,
+    /// Values, in the order they were published. Private: read through the methods below,
+    /// which never park on the channel (a parked receiver would make the publisher's
+    /// `try_send` take the channel's lock; see [`crate::bus::poll_recv`]).
+    receiver: Receiver<T>,
     dropped: Arc<AtomicU64>,
 }
 
 impl<T> Subscription<T> {
+    /// The next value, if one is waiting.
+    pub fn try_recv(&self) -> Option<T> {
+        self.receiver.try_recv().ok()
+    }
+
+    /// Every value waiting now, in order.
+    pub fn try_iter(&self) -> impl Iterator<Item = T> + '_ {
+        self.receiver.try_iter()
+    }
+
+    /// The next value within `timeout` (polled every 2 ms), or `None`; also `None` once
+    /// the publisher is gone and nothing is left.
+    pub fn recv_timeout(&self, timeout: std::time::Duration) -> Option<T> {
+        crate::bus::poll_recv(&self.receiver, timeout).ok()
+    }
+
     /// Values this subscriber lost because its channel was full.
     pub fn dropped(&self) -> u64 {
         self.dropped.load(Ordering::Relaxed)

@@ -271,7 +271,7 @@ fn a_steady_running_tick_allocates_nothing() {
     );
     assert!(running_seen > 0, "the reader saw the loop running");
     assert!(
-        tap.receiver.try_iter().count() > 600,
+        tap.try_iter().count() > 600,
         "the tap saw states and commands"
     );
     assert_eq!(tap.dropped(), 0);

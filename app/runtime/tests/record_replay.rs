@@ -503,7 +503,7 @@ fn a_slow_tap_subscriber_loses_values_and_a_fast_one_gets_every_one_in_order() {
     }
     // Nobody reads the slow one: ticking never waited for it.
     assert!(started.elapsed() < Duration::from_secs(5));
-    let received: Vec<ControlTapEvent> = fast.receiver.try_iter().collect();
+    let received: Vec<ControlTapEvent> = fast.try_iter().collect();
     let states = received
         .iter()
         .filter(|e| matches!(e, ControlTapEvent::State { .. }))
@@ -534,7 +534,7 @@ fn a_slow_tap_subscriber_loses_values_and_a_fast_one_gets_every_one_in_order() {
         commands.iter().all(|c| ArmId::ALL.contains(&c.arm)),
         "commands name their arm"
     );
-    assert_eq!(slow.receiver.try_iter().count(), 4);
+    assert_eq!(slow.try_iter().count(), 4);
     assert_eq!(slow.dropped(), received.len() as u64 - 4);
 }
 

@@ -556,6 +556,11 @@ impl ConsoleApp {
 
     /// Arms the loaded policy, only if it is the selected one and the gate is Idle now.
     fn arm(&mut self) {
+        if self.switching.is_some() {
+            self.log
+                .note(format!("ARM not sent: {}", crate::model::SWITCHING));
+            return;
+        }
         let Some(p) = &self.pipeline else { return };
         let state = p.control.snapshot().gate.state;
         let status = p.inference.status();

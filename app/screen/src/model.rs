@@ -112,6 +112,9 @@ impl ScreenModel<'_> {
 
     /// Whether ARM may be pressed, or why not.
     pub fn arm_readiness(&self) -> Result<&PolicyDescription, String> {
+        if self.switching_task {
+            return Err(SWITCHING.to_owned());
+        }
         arm_readiness(self.state(), &self.inference, &self.selected_source())
     }
 }
@@ -137,6 +140,10 @@ pub fn selected_source(
         _ => PolicySource::Scripted { representation },
     }
 }
+
+/// Why ARM is refused while a task switch builds its scene: the running pipeline is the old
+/// task's, the picker already names the new one.
+pub const SWITCHING: &str = "a task switch is building its scene: arm once it is done";
 
 /// Whether ARM may be pressed in `state`, and with which policy: only the loaded policy,
 /// and only when it is the selected one (a selection that never loaded, or was rejected,

@@ -107,3 +107,22 @@ fn a_latched_fault_is_acknowledged() {
         harness.state().requests()
     );
 }
+
+#[test]
+fn arm_is_locked_while_a_task_switch_builds_its_scene() {
+    let mut model = idle_with_policy();
+    model.switching_task = true;
+    assert_eq!(
+        model.arm_readiness().err().as_deref(),
+        Some(srt_screen::model::SWITCHING)
+    );
+    let mut harness = harness(SIZE, model);
+    harness.run();
+    harness.get_by_label("ARM").click();
+    harness.step();
+    assert!(
+        !harness.state().requests().contains(&UiCommand::Arm),
+        "{:?}",
+        harness.state().requests()
+    );
+}

@@ -544,7 +544,17 @@ fn act(threads: usize, rounds: usize) {
             add(key, label, Host::Peers, &peers_report["engines"][key]);
         }
     }
-    let local_label: &'static str = match provider() {
+    // Labelled by the engine the bundle got, not the one asked for: a library without the
+    // provider falls back to the CPU (and says so here), never under a GPU's name.
+    if local.provider() != provider() {
+        println!(
+            "  ort: asked for {}, runs on {}: {}",
+            provider().id(),
+            local.provider().id(),
+            local.engine().reason
+        );
+    }
+    let local_label: &'static str = match local.provider() {
         Provider::Cpu => "ort fp32 from Rust, CPU EP",
         Provider::Cuda => "ort fp32 from Rust, CUDA EP",
         Provider::TensorRt => "ort fp32 from Rust, TensorRT EP",
@@ -569,6 +579,15 @@ fn act(threads: usize, rounds: usize) {
             Host::Child,
             &child_report["fastest"],
         );
+        for (key, want) in [
+            ("ort_openvino_fp32", "openvino_fp32"),
+            ("fastest", "openvino_bf16"),
+        ] {
+            let got = child_report[key]["provider"].as_str().unwrap_or("?");
+            if got != want && child_report[key]["error"].is_null() {
+                println!("  {key}: asked for {want}, ran on {got}: its row is {got}'s");
+            }
+        }
     }
 
     // The rounds.
@@ -645,7 +664,7 @@ fn act(threads: usize, rounds: usize) {
     println!("  (ort CPU EP session load {load_s:.1} s)");
 
     // The goals.
-    if matches!(provider(), Provider::Cuda | Provider::TensorRt)
+    if matches!(local.provider(), Provider::Cuda | Provider::TensorRt)
         && let Some(e) = engines
             .iter()
             .find(|e| e.key == "ort_local" && !e.times_ms.is_empty())

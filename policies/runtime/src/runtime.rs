@@ -444,10 +444,15 @@ pub fn choose_engine(
     match preferred {
         Some(p) if options.bundle_provider => {
             if available(p) {
-                return Engine {
-                    provider: p,
-                    reason: format!("the bundle's [runtime] provider {}", p.id()),
+                let over = if p == console {
+                    String::new()
+                } else {
+                    format!(" (over the console's provider {})", console.id())
                 };
+                return with_bf16_note(Engine {
+                    provider: p,
+                    reason: format!("the bundle's [runtime] provider {}{over}", p.id()),
+                });
             }
             not_used.push(format!("the bundle prefers {}, but {}", p.id(), lacks(p)));
         }
@@ -464,10 +469,10 @@ pub fn choose_engine(
         } else {
             format!("{whose}: {}", not_used.join("; "))
         };
-        return Engine {
+        return with_bf16_note(Engine {
             provider: console,
             reason,
-        };
+        });
     }
     not_used.push(format!(
         "the console asks for {}, but {}",
@@ -478,6 +483,30 @@ pub fn choose_engine(
         provider: Provider::Cpu,
         reason: not_used.join("; "),
     }
+}
+
+/// Whether this CPU has bf16 instructions (`avx512_bf16` or `amx_bf16` in `/proc/cpuinfo`);
+/// `None` where that cannot be read.
+pub fn cpu_has_bf16() -> Option<bool> {
+    let info = std::fs::read_to_string("/proc/cpuinfo").ok()?;
+    let flags = info.lines().find(|l| l.starts_with("flags"))?;
+    Some(
+        flags
+            .split_whitespace()
+            .any(|f| f == "avx512_bf16" || f == "amx_bf16"),
+    )
+}
+
+/// On OpenVINO bf16, says when the CPU has no bf16 instructions: the precision is only a
+/// hint, and without them the plugin may compute in f32 (the parity check on load still
+/// measures what it does).
+fn with_bf16_note(mut engine: Engine) -> Engine {
+    if engine.provider == Provider::OpenVinoBf16 && cpu_has_bf16() == Some(false) {
+        engine.reason.push_str(
+            "; bf16 is requested, but this CPU has no bf16 instructions (avx512_bf16, amx_bf16): OpenVINO may compute in f32",
+        );
+    }
+    engine
 }
 
 #[cfg(test)]
