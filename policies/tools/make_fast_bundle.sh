@@ -34,7 +34,10 @@ for task in tissue_lift needle_handover knot_tying; do
   done
 done
 stamp="$out/.calibrated_on"
-if [ -f "$out/manifest.toml" ] && [ "$(cat "$stamp" 2>/dev/null)" = "${calibration[*]}" ]; then
+# A bundle from before quantize.py kept the reference's parity outputs is rebuilt: without
+# them the console refuses it on load.
+if [ -f "$out/manifest.toml" ] && [ -f "$out/parity/parity.json" ] \
+  && [ "$(cat "$stamp" 2>/dev/null)" = "${calibration[*]}" ]; then
   exit 0
 fi
 .venv/bin/python policies/tools/quantize.py --bundle "$reference" --out "$out" --frames "${calibration[@]}"
