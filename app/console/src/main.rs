@@ -23,6 +23,10 @@ struct Cli {
     /// The console's options.
     #[command(flatten)]
     console: cmd::options::ConsoleArgs,
+    /// The asset directory (config, scenes, kinematics); default: `SRT_ASSETS`, then
+    /// `assets/` next to the binary, then the source tree it was built from.
+    #[arg(long, global = true, value_name = "DIR")]
+    assets: Option<std::path::PathBuf>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -46,6 +50,11 @@ enum Command {
 }
 
 fn run(cli: Cli) -> Result<()> {
+    if let Some(dir) = &cli.assets {
+        srt_core::assets::set_flag(dir.clone())?;
+        // A named directory that is not there is an error now, not at the first asset.
+        srt_core::assets::asset_root()?;
+    }
     match cli.command {
         None if cli.console.headless => cmd::headless::run(&cli.console),
         None => cmd::run::run(&cli.console),

@@ -124,11 +124,18 @@ fn camera_centric_fails_and_tool_centric_succeeds_on_the_same_scene() {
     // Both representations under the same limits. The deviation limit is raised from 10 mm
     // to the console's maximum, 30 mm: camera-centric's absolute targets are 10-22 mm off on
     // this robot, and at the default the gate faults them at once (checked at the end).
+    // The per-command step limits allow about four periods of motion at the (unchanged)
+    // speed limits instead of one (rotation and jaw at the console's ceilings, 0.1 and
+    // 0.2 rad): this test compares representations over 40 s, and on a shared
+    // 2-core machine a tick 30 ms late (hypervisor steal) during the expert's jaw closing
+    // otherwise faults on the one-period step (seen in CI: "PSM2 jaw moved 0.076 rad in
+    // 40.0 ms; the limits allow 0.050 rad"). The step limits have their own tests.
     std::fs::write(
         dir.join("console.toml"),
         format!(
             "[console]\nsimulator_config = {:?}\n[cameras]\nscale = 0.25\n\
-             [safety]\nmax_deviation_translation_m = 0.03\n",
+             [safety]\nmax_deviation_translation_m = 0.03\nmax_step_translation_m = 0.004\n\
+             max_step_rotation_rad = 0.1\nmax_step_jaw_rad = 0.2\n",
             dir.join("simulator.toml")
         ),
     )

@@ -5,9 +5,28 @@
 
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 
 /// The environment variable naming the asset directory.
 pub const ASSETS_ENV: &str = "SRT_ASSETS";
+
+/// The asset directory the operator named on the command line (`--assets`), set once at
+/// start-up, before anything reads an asset.
+static FLAG: OnceLock<PathBuf> = OnceLock::new();
+
+/// Sets the command line's asset directory for this process. Once only: a second, different
+/// one is refused (assets read before it would have come from elsewhere).
+pub fn set_flag(path: PathBuf) -> Result<(), AssetRootError> {
+    let set = FLAG.get_or_init(|| path.clone());
+    if *set == path {
+        Ok(())
+    } else {
+        Err(AssetRootError::FlagAlreadySet {
+            path,
+            set: set.clone(),
+        })
+    }
+}
 
 /// No asset directory could be found.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -20,6 +39,14 @@ pub enum AssetRootError {
         path: PathBuf,
         /// Who named it: the flag or the environment variable.
         source_name: String,
+    },
+    /// `--assets` was given twice in one process, differently.
+    #[error("the asset directory is already {} (cannot switch to {})", set.display(), path.display())]
+    FlagAlreadySet {
+        /// The one asked for now.
+        path: PathBuf,
+        /// The one in use.
+        set: PathBuf,
     },
     /// None of the places searched holds an asset directory.
     #[error(
@@ -47,11 +74,11 @@ pub struct AssetSearch {
 }
 
 impl AssetSearch {
-    /// The search this process makes: no flag, [`ASSETS_ENV`], next to
+    /// The search this process makes: the flag ([`set_flag`]), [`ASSETS_ENV`], next to
     /// [`std::env::current_exe`], then [`source_tree_dir`].
     pub fn current() -> AssetSearch {
         AssetSearch {
-            flag: None,
+            flag: FLAG.get().cloned(),
             env: env_path(std::env::var_os(ASSETS_ENV)),
             exe_dir: std::env::current_exe()
                 .ok()
