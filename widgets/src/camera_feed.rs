@@ -262,11 +262,20 @@ impl<'a> CameraFeed<'a> {
                     FontId::proportional(18.0),
                     theme::TEXT_DIM,
                 );
-                painter.text(
-                    body.center() + vec2(0.0, 14.0),
-                    Align2::CENTER_CENTER,
-                    self.no_signal_reason,
+                // Wrapped to the feed's width (a narrow feed still shows all of the reason, a
+                // few lines at most).
+                let mut job = egui::text::LayoutJob::simple(
+                    self.no_signal_reason.to_owned(),
                     FontId::proportional(13.0),
+                    theme::TEXT_DIM,
+                    (body.width() - 12.0).max(20.0),
+                );
+                job.halign = egui::Align::Center;
+                job.wrap.max_rows = 4;
+                let reason = painter.layout_job(job);
+                painter.galley(
+                    pos2(body.center().x, body.center().y + 6.0),
+                    reason,
                     theme::TEXT_DIM,
                 );
             }
@@ -306,7 +315,8 @@ impl<'a> CameraFeed<'a> {
                 format!("{:.0} ms · {:.0} fps", age_s * 1e3, self.fps),
                 format!("{:.0} ms", age_s * 1e3),
             ],
-            None => vec!["no frame".to_owned()],
+            // "NO SIGNAL" fills the feed: a narrow header may drop this for the name.
+            None => vec!["no frame".to_owned(), String::new()],
         };
         let inner_width = header.width() - 20.0;
         let gap = 8.0;

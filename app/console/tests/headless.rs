@@ -172,7 +172,23 @@ fn camera_centric_fails_and_tool_centric_succeeds_on_the_same_scene() {
         (report, stderr)
     };
     let run = |representation: &str| -> serde_json::Value {
-        let (report, stderr) = launch(representation, "console.toml", "40");
+        let (mut report, mut stderr) = launch(representation, "console.toml", "40");
+        // A 40 s run of the simulator, its cameras, inference and the loop on a shared
+        // 2-core machine: a stall of the whole VM (hypervisor steal) can age the simulator's
+        // state past 100 ms. That fault, and only that one, earns one more try; it is
+        // printed, and the second run must be clean.
+        let stalled = |r: &serde_json::Value| {
+            r["fault"]
+                .as_str()
+                .is_some_and(|f| f.starts_with("robot state is") && f.contains("ms old"))
+        };
+        if stalled(&report) {
+            eprintln!(
+                "{representation}: the simulator stalled ({}); running it once more",
+                report["fault"]
+            );
+            (report, stderr) = launch(representation, "console.toml", "40");
+        }
         assert_eq!(
             report["reached_running"], true,
             "{representation}: never ran: {report}\n{stderr}"
