@@ -468,6 +468,8 @@ struct JitterResult {
     ticks: u64,
     frames: usize,
     left_running: Vec<String>,
+    /// GUI frames (samples) during which the loop was Running.
+    running_frames: usize,
     final_state: GateState,
     realtime: Result<(), String>,
 }
@@ -480,12 +482,14 @@ fn bench_jitter(duration_s: f64, realtime: bool) -> JitterResult {
     let mut frames = 0;
     let mut left_running = Vec::new();
     let mut was_running = true;
+    let mut running_frames = 0;
     while start.elapsed().as_secs_f64() < duration_s {
         harness.step();
         harness.render().expect("render");
         frames += 1;
         let s = snap(&harness);
         let running = s.gate.state == GateState::Running;
+        running_frames += usize::from(running);
         if was_running && !running {
             left_running.push(format!(
                 "at {:.1} s: {:?} (hold {:?}, fault {:?})",
@@ -504,6 +508,7 @@ fn bench_jitter(duration_s: f64, realtime: bool) -> JitterResult {
         ticks: s.stats.ticks,
         frames,
         left_running,
+        running_frames,
         final_state: s.gate.state,
         realtime: realtime_status,
     };
@@ -697,10 +702,11 @@ fn main() {
     ] {
         let j = &r.lateness_ms;
         println!(
-            "    {name}: ticks {} (last {} kept)  GUI frames {}  p50 {:.3} ms  p99 {:.3} ms  max {:.3} ms  overruns {}  final state {:?}  ({})",
+            "    {name}: ticks {} (last {} kept)  GUI frames {} (Running in {})  p50 {:.3} ms  p99 {:.3} ms  max {:.3} ms  overruns {}  final state {:?}  ({})",
             r.ticks,
             j.len(),
             r.frames,
+            r.running_frames,
             quantile(j, 0.5),
             quantile(j, 0.99),
             max(j),
@@ -753,6 +759,27 @@ fn main() {
     }
 
     let verdict = |ok: bool| if ok { "met" } else { "NOT met" };
+    // A case measured while the loop was not Running the whole time measured something else
+    // (a Holding loop sends nothing): it says so instead of met or not.
+    let share = |running: usize, of: usize| {
+        if of == 0 {
+            0.0
+        } else {
+            running as f64 / of as f64
+        }
+    };
+    let judged = |running_share: f64, ok: bool| {
+        if running_share < 1.0 {
+            format!(
+                "not measured (Running {:.0} % of it)",
+                running_share * 100.0
+            )
+        } else {
+            verdict(ok).to_owned()
+        }
+    };
+    let lateness_share = share(jitter.running_frames, jitter.frames);
+    let frames_share = share(frames.running_frames, frames.frame_ms.len());
     println!("Summary");
     println!(
         "| benchmark                         | goal          | p50        | tail                 | max        | result  |"
@@ -785,7 +812,7 @@ fn main() {
         quantile(j, 0.5),
         quantile(j, 0.99),
         max(j),
-        verdict(quantile(j, 0.99) < 1.0)
+        judged(lateness_share, quantile(j, 0.99) < 1.0)
     );
     println!(
         "| GUI step (ui + tessellation)      | -             | {:>7.2} ms | p95 {:>9.2} ms     | {:>7.2} ms | -       |",
@@ -798,7 +825,7 @@ fn main() {
         quantile(&frames.frame_ms, 0.5),
         quantile(&frames.frame_ms, 0.95),
         max(&frames.frame_ms),
-        verdict(quantile(&frames.frame_ms, 0.95) < 16.0)
+        judged(frames_share, quantile(&frames.frame_ms, 0.95) < 16.0)
     );
     if let Ok(w) = &window {
         println!(
