@@ -15,40 +15,11 @@
     missing_docs
 )]
 
-use std::path::{Path, PathBuf};
+mod common;
 
+use common::{child_order, in_child, openvino_bundle, shipped};
 use srt_policy::PolicyBundle;
 use srt_policy::runtime::{Provider, RuntimeOptions, provider_available};
-
-fn shipped(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("..")
-        .join("bundles")
-        .join(name)
-}
-
-/// `act_tiny` as a bundle made for OpenVINO bf16, parity outputs included.
-fn openvino_bundle(root: &Path) -> PathBuf {
-    let source = shipped("act_tiny");
-    let dir = root.join("act_tiny_openvino");
-    std::fs::create_dir_all(dir.join("parity")).unwrap();
-    std::fs::copy(source.join("act.onnx"), dir.join("act.onnx")).unwrap();
-    for f in ["parity.json", "actions.f32"] {
-        std::fs::copy(source.join("parity").join(f), dir.join("parity").join(f)).unwrap();
-    }
-    let manifest = std::fs::read_to_string(source.join("manifest.toml"))
-        .unwrap()
-        .replacen("name = \"act_tiny\"", "name = \"act_tiny_openvino\"", 1);
-    std::fs::write(
-        dir.join("manifest.toml"),
-        format!("{manifest}\n[runtime]\nprovider = \"openvino_bf16\"\n"),
-    )
-    .unwrap();
-    dir
-}
-
-/// Set in a child process: the order (indices into the bundles) it loads.
-const ORDER_ENV: &str = "SRT_LOAD_ORDER";
 
 /// Set where the OpenVINO build must be there (CI installs it): its absence then fails
 /// instead of testing the CPU fallback.
@@ -58,25 +29,20 @@ const TEST: &str = "with_the_console_on_openvino_every_order_loads_each_on_the_e
 
 #[test]
 fn with_the_console_on_openvino_every_order_loads_each_on_the_engine_it_says() {
-    let Ok(order) = std::env::var(ORDER_ENV) else {
+    let Some(order) = child_order() else {
         // Each order in a process of its own: the library is chosen once per process.
-        for order in ["0,1,2", "0,2,1", "1,0,2", "1,2,0", "2,0,1", "2,1,0"] {
-            let out = std::process::Command::new(std::env::current_exe().unwrap())
-                .args([TEST, "--exact", "--nocapture", "--test-threads=1"])
-                .env(ORDER_ENV, order)
-                .output()
-                .unwrap();
-            let stdout = String::from_utf8_lossy(&out.stdout);
-            let stderr = String::from_utf8_lossy(&out.stderr);
-            assert!(
-                out.status.success() && stdout.contains("test result: ok. 1 passed"),
-                "order {order} failed:\n{stdout}\n{stderr}"
-            );
-            println!("order {order}:\n{stdout}");
+        for order in [
+            [0, 1, 2],
+            [0, 2, 1],
+            [1, 0, 2],
+            [1, 2, 0],
+            [2, 0, 1],
+            [2, 1, 0],
+        ] {
+            in_child(TEST, &order);
         }
         return;
     };
-    let order: Vec<usize> = order.split(',').map(|i| i.parse().unwrap()).collect();
     let tmp = tempfile::tempdir().unwrap();
     let bundles = [
         shipped("act_tiny"),

@@ -11,18 +11,14 @@
     missing_docs
 )]
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use common::shipped;
 use srt_policy::runtime::RuntimeOptions;
 use srt_policy::{BundleError, PolicyBundle};
-
-fn shipped(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("..")
-        .join("bundles")
-        .join(name)
-}
 
 /// A copy of the shipped bundle `name` in `root/<name>_copy`, its manifest passed through
 /// `edit`.
