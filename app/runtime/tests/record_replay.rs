@@ -16,7 +16,9 @@ use srt_core::camera::CameraId;
 use srt_core::execution::{PolicyId, TimedChunk};
 use srt_core::frames::{ArmId, ArmTarget, Bimanual, BimanualTarget, Pose};
 use srt_core::representation::ActionRepresentation;
-use srt_core::safety::{DeadmanSample, DeadmanSource, GateState, PolicyInfo, Request, TeleopGoal};
+use srt_core::safety::{
+    DeadmanSample, DeadmanSource, GateState, PolicyInfo, Request, SafetyEvent, TeleopGoal,
+};
 use srt_core::time::{Clock, MonotonicClock, Timestamp};
 use srt_runtime::control::{self, ControlConfig, ControlHandles, ControlLoop};
 use srt_runtime::messages::ControlMessage;
@@ -115,6 +117,22 @@ fn chunk(at: Timestamp, from: Bimanual<Pose>, sequence: u64) -> TimedChunk {
         step_s: 0.01,
         sequence,
     }
+}
+
+/// A control loop (normal priority) over `fake`, and the receiver of its events (kept by
+/// the caller for as long as the loop runs).
+fn fake_loop(fake: &Fake) -> (ControlLoop, ControlHandles, mpsc::Receiver<SafetyEvent>) {
+    let (events, events_rx) = mpsc::sync_channel(100_000);
+    let (control, handles) = ControlLoop::new(
+        Box::new(fake.clone()),
+        ControlConfig {
+            realtime: false,
+            ..ControlConfig::default()
+        },
+        events,
+    )
+    .unwrap();
+    (control, handles, events_rx)
 }
 
 struct Session {
@@ -401,16 +419,7 @@ fn numbers_round_trip_exactly_through_the_record() {
 fn a_record_of_the_real_control_thread_replays_identically() {
     let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
     let fake = Fake::new(Some(Arc::clone(&clock)));
-    let (events, _events_rx) = mpsc::sync_channel(100_000);
-    let (mut control, handles) = ControlLoop::new(
-        Box::new(fake.clone()),
-        ControlConfig {
-            realtime: false,
-            ..ControlConfig::default()
-        },
-        events,
-    )
-    .unwrap();
+    let (mut control, handles, _events_rx) = fake_loop(&fake);
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("thread.jsonl");
     let (recorder, sink) = Recorder::create(&path, &control.record_header(), 4096).unwrap();
@@ -474,16 +483,7 @@ fn a_record_of_the_real_control_thread_replays_identically() {
 #[test]
 fn a_slow_tap_subscriber_loses_values_and_a_fast_one_gets_every_one_in_order() {
     let fake = Fake::new(None);
-    let (events, _events_rx) = mpsc::sync_channel(100_000);
-    let (control, handles) = ControlLoop::new(
-        Box::new(fake.clone()),
-        ControlConfig {
-            realtime: false,
-            ..ControlConfig::default()
-        },
-        events,
-    )
-    .unwrap();
+    let (control, handles, _events_rx) = fake_loop(&fake);
     let slow = handles.tap.subscribe(4);
     let fast = handles.tap.subscribe(100_000);
     let mut s = Session {
