@@ -144,7 +144,7 @@ impl ConsoleApp {
         }
     }
 
-    /// Starts everything for `config`: the session log (in `log_dir`, or memory only), the
+    /// Starts everything for `config`: the session log and the control record (in `log_dir`, or memory only and no record), the
     /// simulator pipeline for `config.console.task`, and the screen over them. A pipeline that
     /// fails to start is shown on the screen, not returned.
     pub fn launch(
@@ -155,6 +155,12 @@ impl ConsoleApp {
         extra_policy_dirs: &[PathBuf],
     ) -> Result<ConsoleApp, srt_runtime::session_log::LogError> {
         let log = SessionLog::start(log_dir, Arc::clone(&clock))?;
+        // The control record goes next to the session log, or nowhere when there is none
+        // (not into the configured directory behind the caller's back).
+        let mut config = config;
+        config.console.log_dir = log_dir
+            .map(std::path::Path::to_path_buf)
+            .unwrap_or_default();
         let task = config.console.task.clone();
         let settings = PipelineSettings {
             config,
